@@ -1,0 +1,127 @@
+//! The per-voxel stages behind one interface, so the level loop in [`crate::tree`] reads the
+//! same on every device. [`CpuBackend`] runs the CPU twins in [`crate::cpu`]; the GPU backend
+//! (`crate::gpu`) runs the WGSL kernels and keeps its fields on the device.
+use crate::cpu::edt::{edt, Border};
+use crate::cpu::envelope::Scale;
+use crate::cpu::or_reduce::or_reduce;
+use crate::cpu::power::power_labels;
+use crate::cpu::rdma::{rdma, Ball};
+use crate::cpu::reverse::{hamming, reverse_values, inside, Site};
+use crate::error::{Error, Result};
+use crate::volume::{dims3, Grid};
+
+/// Per-voxel stages on one device. Fields and labels stay where the backend keeps them; only
+/// sphere lists, gathered labels and counts come back to the host.
+pub trait Backend {
+    /// An occupancy grid held by the backend.
+    type Field;
+    /// DT² and power labels of one level, held by the backend.
+    type Labels;
+
+    /// Human-readable device description (adapter and driver for the GPU).
+    fn describe(&self) -> String;
+    /// Extents of a field.
+    fn field_dims(&self, f: &Self::Field) -> Vec<usize>;
+    /// Puts a grid on the backend.
+    fn upload(&mut self, grid: &Grid) -> Result<Self::Field>;
+    /// Brings a field back.
+    fn download(&mut self, f: &Self::Field) -> Result<Grid>;
+    /// Squared EDT alone (the `edt` command).
+    fn edt(&mut self, f: &Self::Field, border: Border) -> Result<Vec<i32>>;
+    /// DT², power labels and the RDMA (balls in increasing index order) of a field.
+    fn medial_axis(&mut self, f: &Self::Field, border: Border) -> Result<(Self::Labels, Vec<Ball>)>;
+    /// DT² of an analysed level.
+    fn read_dt(&mut self, l: &Self::Labels) -> Result<Vec<i32>>;
+    /// Final power values and labels of every voxel.
+    fn read_labels(&mut self, l: &Self::Labels) -> Result<(Vec<i32>, Vec<u32>)>;
+    /// Labels at the given linear indices.
+    fn labels_at(&mut self, l: &Self::Labels, points: &[u32]) -> Result<Vec<u32>>;
+    /// OR reduction by `factor`.
+    fn or_reduce(&mut self, f: &Self::Field, factor: usize) -> Result<Self::Field>;
+    /// Union of open balls `|q − c|² < weight` with centres on a grid of extents `dims`.
+    fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Self::Field>;
+    /// Hamming counts `(extra, missed)` of the union `min (X_q − P_c)² − W_c < 0` against
+    /// `object` on the object's grid; sites on a lattice of extents `site_dims`, placed by `sc`.
+    fn hamming(
+        &mut self,
+        object: &Self::Field,
+        site_dims: &[usize],
+        sc: Scale,
+        sites: &[Site],
+    ) -> Result<(u64, u64)>;
+}
+
+/// The CPU twins, multi-threaded with rayon.
+#[derive(Default)]
+pub struct CpuBackend;
+
+/// One analysed level on the CPU.
+pub struct CpuLabels {
+    pub dims: Vec<usize>,
+    pub dt: Vec<i32>,
+    pub val: Vec<i32>,
+    pub lab: Vec<u32>,
+}
+
+impl Backend for CpuBackend {
+    type Field = Grid;
+    type Labels = CpuLabels;
+
+    fn describe(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+    fn field_dims(&self, f: &Grid) -> Vec<usize> {
+        f.dims().to_vec()
+    }
+    fn upload(&mut self, grid: &Grid) -> Result<Grid> {
+        Ok(grid.clone())
+    }
+    fn download(&mut self, f: &Grid) -> Result<Grid> {
+        Ok(f.clone())
+    }
+    fn edt(&mut self, f: &Grid, border: Border) -> Result<Vec<i32>> {
+        edt(f, border)
+    }
+    fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
+        let dt = edt(f, border)?;
+        let (val, lab) = power_labels(f.dims3(), f.d(), &dt);
+        let balls = rdma(&dt, &val, &lab);
+        Ok((CpuLabels { dims: f.dims().to_vec(), dt, val, lab }, balls))
+    }
+    fn read_dt(&mut self, l: &CpuLabels) -> Result<Vec<i32>> {
+        Ok(l.dt.clone())
+    }
+    fn read_labels(&mut self, l: &CpuLabels) -> Result<(Vec<i32>, Vec<u32>)> {
+        Ok((l.val.clone(), l.lab.clone()))
+    }
+    fn labels_at(&mut self, l: &CpuLabels, points: &[u32]) -> Result<Vec<u32>> {
+        points
+            .iter()
+            .map(|&p| {
+                l.lab.get(p as usize).copied().ok_or_else(|| {
+                    Error::Invalid(format!("label query {p} outside a grid of {} voxels", l.lab.len()))
+                })
+            })
+            .collect()
+    }
+    fn or_reduce(&mut self, f: &Grid, factor: usize) -> Result<Grid> {
+        or_reduce(f, factor)
+    }
+    fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Grid> {
+        let mut g = Grid::new(dims)?;
+        let d3 = g.dims3();
+        let val = reverse_values(d3, d3, dims.len(), Scale::UNIT, sites);
+        inside(&val, g.data_mut());
+        Ok(g)
+    }
+    fn hamming(
+        &mut self,
+        object: &Grid,
+        site_dims: &[usize],
+        sc: Scale,
+        sites: &[Site],
+    ) -> Result<(u64, u64)> {
+        let val = reverse_values(dims3(site_dims), object.dims3(), object.d(), sc, sites);
+        Ok(hamming(&val, object.data()))
+    }
+}

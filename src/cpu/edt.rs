@@ -1,0 +1,138 @@
+//! Exact squared Euclidean distance transform, separable: `edt_first` along x (1-D distance to
+//! the nearest background voxel), then `edt_pass` along y and z (lower envelope of parabolas).
+//! CPU twins of `shaders/edt_first.wgsl` and `shaders/edt_pass.wgsl`.
+use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF};
+use crate::error::{Error, Result};
+use crate::volume::Grid;
+use rayon::prelude::*;
+
+/// What lies outside the grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Border {
+    /// Everything outside the grid is background: no ball leaves the grid.
+    #[default]
+    Background,
+    /// Only in-grid background voxels count (DGtal's convention).
+    Ignore,
+}
+
+impl std::str::FromStr for Border {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "background" => Ok(Border::Background),
+            "ignore" => Ok(Border::Ignore),
+            _ => Err(Error::Invalid(format!("border mode '{s}': expected background or ignore"))),
+        }
+    }
+}
+
+/// Pass along axis 0 over line `l`: `out = (distance to the nearest background voxel)²`.
+pub fn edt_first(d: [usize; 3], border: Border, f: &[u8], out: &mut [i32]) {
+    let n = d[0];
+    let out_p = SharedMut(out.as_mut_ptr());
+    (0..line_count(d, 0)).into_par_iter().for_each(|l| {
+        let line = line_of(d, 0, l);
+        // Forward: distance to the last background voxel on the left (position -1 counts in
+        // background mode).
+        let mut last: i32 = if border == Border::Background { -1 } else { INF };
+        let mut fwd = vec![INF; n];
+        for (i, fw) in fwd.iter_mut().enumerate() {
+            let p = line.base + i;
+            if f[p] == 0 {
+                last = i as i32;
+                *fw = 0;
+            } else if last != INF {
+                *fw = i as i32 - last;
+            }
+        }
+        let mut last: i32 = if border == Border::Background { n as i32 } else { INF };
+        for i in (0..n).rev() {
+            let p = line.base + i;
+            if f[p] == 0 {
+                last = i as i32;
+            }
+            let mut dist = fwd[i];
+            if last != INF {
+                dist = dist.min(last - i as i32);
+            }
+            let v = if dist == INF { INF } else { dist * dist };
+            // SAFETY: lines are disjoint.
+            unsafe { out_p.write(p, v) };
+        }
+    });
+}
+
+/// Pass along `axis` (1 or 2): `out(k) = min_j (k − j)² + inp(j)` along each line, and in
+/// background mode also the squared distance to the two ends of the line.
+pub fn edt_pass(d: [usize; 3], axis: usize, border: Border, inp: &[i32], out: &mut [i32]) {
+    let n = d[axis];
+    let out_p = SharedMut(out.as_mut_ptr());
+    (0..line_count(d, axis)).into_par_iter().for_each_init(
+        || vec![0i32; n],
+        |buf, l| {
+            let line = line_of(d, axis, l);
+            envelope_line(Scale::UNIT, n, |j| inp[line.base + j * line.stride], buf, |_, _| {});
+            for (k, &v) in buf.iter().enumerate() {
+                let mut v = v;
+                if border == Border::Background {
+                    let k = k as i32;
+                    let e = (k + 1).min(n as i32 - k);
+                    v = v.min(e * e);
+                }
+                // SAFETY: lines are disjoint.
+                unsafe { out_p.write(line.base + k * line.stride, v) };
+            }
+        },
+    );
+}
+
+/// Squared EDT of `grid`: 0 on background, `min |p − q|²` over background `q` inside.
+pub fn edt(grid: &Grid, border: Border) -> Result<Vec<i32>> {
+    if border == Border::Ignore && grid.count() == grid.len() {
+        return Err(Error::NoBackground);
+    }
+    let d = grid.dims3();
+    let mut a = vec![0i32; grid.len()];
+    edt_first(d, border, grid.data(), &mut a);
+    let mut b = vec![0i32; grid.len()];
+    for axis in 1..grid.d() {
+        edt_pass(d, axis, border, &a, &mut b);
+        std::mem::swap(&mut a, &mut b);
+    }
+    Ok(a)
+}
+
+/// Brute force squared EDT, for tests: O(n²).
+pub fn edt_brute(grid: &Grid, border: Border) -> Vec<i64> {
+    let d = grid.dims3();
+    let bg: Vec<[i64; 3]> = (0..grid.len())
+        .filter(|&i| !grid.get(i))
+        .map(|i| {
+            let c = grid.coords(i);
+            [c[0] as i64, c[1] as i64, c[2] as i64]
+        })
+        .collect();
+    (0..grid.len())
+        .map(|i| {
+            if !grid.get(i) {
+                return 0;
+            }
+            let c = grid.coords(i);
+            let c = [c[0] as i64, c[1] as i64, c[2] as i64];
+            let mut best = i64::MAX;
+            for q in &bg {
+                let s: i64 = (0..3).map(|a| (c[a] - q[a]).pow(2)).sum();
+                best = best.min(s);
+            }
+            if border == Border::Background {
+                for a in 0..grid.d() {
+                    let e = (c[a] + 1).min(d[a] as i64 - c[a]);
+                    best = best.min(e * e);
+                }
+            }
+            best
+        })
+        .collect()
+}

@@ -1,0 +1,157 @@
+//! The 1-D lower envelope of parabolas shared by every separable pass (EDT, power labeling,
+//! reverse EDT, error resampling). `shaders/common.wgsl` holds the same routine, line for line.
+//!
+//! Along one line, site `j` (0 ≤ j < n_in, value `g[j]`, [`INF`] = no site) sits at position
+//! `P_j = ps·j + po`; query `k` (0 ≤ k < n_out) sits at `X_k = qs·k`. The envelope gives
+//! `min_j (X_k − P_j)² + g[j]` and, among minimal sites, the one with the LARGER `j` (DGtal's
+//! tie rule). The stack lives in the output line itself, packed as `s | t << 16` (both < 2¹⁶):
+//! entry q is only read at queries k ≥ q, and k = q is read before it is overwritten.
+
+/// No site / infinite distance.
+pub const INF: i32 = i32::MAX;
+/// No label.
+pub const NONE: u32 = u32::MAX;
+
+/// Positions of sites and queries on the line, in a common unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Scale {
+    /// Query k sits at `qs·k`.
+    pub qs: i32,
+    /// Site j sits at `ps·j + po`.
+    pub ps: i32,
+    /// Offset of site 0.
+    pub po: i32,
+}
+
+impl Scale {
+    /// Sites and queries on the same grid.
+    pub const UNIT: Scale = Scale { qs: 1, ps: 1, po: 0 };
+}
+
+/// `ceil(a / b)` for `b > 0`, with truncating division as in WGSL.
+#[inline]
+pub fn ceil_div(a: i32, b: i32) -> i32 {
+    if a >= 0 {
+        (a + b - 1) / b
+    } else {
+        -((-a) / b)
+    }
+}
+
+/// Power of query `k` for site `j` with value `g`.
+#[inline]
+pub fn power(sc: Scale, k: i32, j: i32, g: i32) -> i32 {
+    let d = sc.qs * k - (sc.ps * j + sc.po);
+    d * d + g
+}
+
+/// First query index from which site `u` beats or ties site `i < u`.
+#[inline]
+pub fn separator(sc: Scale, i: i32, gi: i32, u: i32, gu: i32) -> i32 {
+    let pi = sc.ps * i + sc.po;
+    let pu = sc.ps * u + sc.po;
+    let num = pu * pu - pi * pi + gu - gi;
+    let den = 2 * sc.qs * (pu - pi);
+    ceil_div(num, den)
+}
+
+/// Lower envelope along one line. `g(j)` gives site values, `out_v` receives the envelope
+/// value at each query and doubles as the stack; `emit(k, j)` is told the winning site of each
+/// query (`j = -1` when the line has no site) after `out_v[k]` is written.
+pub fn envelope_line(
+    sc: Scale,
+    n_in: usize,
+    g: impl Fn(usize) -> i32,
+    out_v: &mut [i32],
+    mut emit: impl FnMut(usize, i32),
+) {
+    let n_out = out_v.len();
+    // Phase 1: the stack of sites that own a part of the line, from left to right.
+    let mut nq: usize = 0;
+    for j in 0..n_in {
+        let gj = g(j);
+        if gj == INF {
+            continue;
+        }
+        let ju = j as i32;
+        while nq > 0 {
+            let e = out_v[nq - 1];
+            let (s, t) = (e & 0xFFFF, e >> 16);
+            if power(sc, t, ju, gj) <= power(sc, t, s, g(s as usize)) {
+                nq -= 1;
+            } else {
+                break;
+            }
+        }
+        if nq == 0 {
+            out_v[0] = ju;
+            nq = 1;
+        } else {
+            let s = out_v[nq - 1] & 0xFFFF;
+            let w = separator(sc, s, g(s as usize), ju, gj);
+            if (w as usize) < n_out {
+                out_v[nq] = ju | (w << 16);
+                nq += 1;
+            }
+        }
+    }
+    // Phase 2: from right to left, each query takes the site whose region holds it.
+    if nq == 0 {
+        for k in 0..n_out {
+            out_v[k] = INF;
+            emit(k, -1);
+        }
+        return;
+    }
+    let mut q = nq - 1;
+    for k in (0..n_out).rev() {
+        let e = out_v[q];
+        let (s, t) = (e & 0xFFFF, e >> 16);
+        out_v[k] = power(sc, k as i32, s, g(s as usize));
+        emit(k, s);
+        if k as i32 == t && q > 0 {
+            q -= 1;
+        }
+    }
+}
+
+/// One line of a separable pass over a 3-D (padded) grid: start offset and stride.
+#[derive(Clone, Copy, Debug)]
+pub struct Line {
+    pub base: usize,
+    pub stride: usize,
+}
+
+/// Number of lines along `axis` in a grid of extents `d`.
+pub fn line_count(d: [usize; 3], axis: usize) -> usize {
+    d.iter().enumerate().filter(|&(a, _)| a != axis).map(|(_, &n)| n).product()
+}
+
+/// Line number `l` along `axis` in a grid of extents `d` (lines numbered over the other axes,
+/// lower axis fastest), as `shaders/common.wgsl::line_of`.
+pub fn line_of(d: [usize; 3], axis: usize, l: usize) -> Line {
+    match axis {
+        0 => Line { base: l * d[0], stride: 1 },
+        1 => {
+            let x = l % d[0];
+            let z = l / d[0];
+            Line { base: x + d[0] * d[1] * z, stride: d[0] }
+        }
+        _ => Line { base: l, stride: d[0] * d[1] },
+    }
+}
+
+/// A raw pointer that may be shared across threads; every user writes disjoint elements.
+#[derive(Clone, Copy)]
+pub(crate) struct SharedMut<T>(pub *mut T);
+unsafe impl<T: Send> Send for SharedMut<T> {}
+unsafe impl<T: Send> Sync for SharedMut<T> {}
+
+impl<T: Copy> SharedMut<T> {
+    /// # Safety
+    /// `i` in bounds and no other thread touches element `i` concurrently.
+    #[inline]
+    pub unsafe fn write(self, i: usize, v: T) {
+        *self.0.add(i) = v;
+    }
+}

@@ -1,0 +1,93 @@
+//! Separable power labeling over the DT² balls: label(q) = argmin_c |q − c|² − DT²(c), ties to
+//! the larger coordinate, in axis order x, y, z. CPU twin of `shaders/power_pass.wgsl`.
+use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF, NONE};
+use rayon::prelude::*;
+
+/// One labeling pass along `axis`. In the first pass (`first`), the sites are the voxels with
+/// `dt > 0`, valued `−dt`, labelled by their linear index; later passes take the previous
+/// pass's `(val_in, lab_in)`. Writes the power of the winning site and its label.
+#[allow(clippy::too_many_arguments)]
+pub fn power_pass(
+    d: [usize; 3],
+    axis: usize,
+    first: bool,
+    dt: &[i32],
+    val_in: &[i32],
+    lab_in: &[u32],
+    val_out: &mut [i32],
+    lab_out: &mut [u32],
+) {
+    let n = d[axis];
+    let vp = SharedMut(val_out.as_mut_ptr());
+    let lp = SharedMut(lab_out.as_mut_ptr());
+    (0..line_count(d, axis)).into_par_iter().for_each_init(
+        || vec![0i32; n],
+        |buf, l| {
+            let line = line_of(d, axis, l);
+            let at = |j: usize| line.base + j * line.stride;
+            let g = |j: usize| {
+                let p = at(j);
+                if first {
+                    if dt[p] > 0 {
+                        -dt[p]
+                    } else {
+                        INF
+                    }
+                } else {
+                    val_in[p]
+                }
+            };
+            let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
+            let mut winners = vec![-1i32; n];
+            envelope_line(Scale::UNIT, n, g, buf, |k, s| winners[k] = s);
+            for k in 0..n {
+                let s = winners[k];
+                let label = if s < 0 { NONE } else { lab(s as usize) };
+                // SAFETY: lines are disjoint.
+                unsafe {
+                    vp.write(at(k), buf[k]);
+                    lp.write(at(k), label);
+                }
+            }
+        },
+    );
+}
+
+/// Power labels of the DT² balls: for every voxel, `(power, label)` of its best site
+/// (`(INF, NONE)` only when the grid has no site at all).
+pub fn power_labels(dims: [usize; 3], d: usize, dt: &[i32]) -> (Vec<i32>, Vec<u32>) {
+    let len = dt.len();
+    let mut va = vec![0i32; len];
+    let mut la = vec![0u32; len];
+    let mut vb = vec![0i32; len];
+    let mut lb = vec![0u32; len];
+    power_pass(dims, 0, true, dt, &[], &[], &mut va, &mut la);
+    for axis in 1..d {
+        power_pass(dims, axis, false, dt, &va, &la, &mut vb, &mut lb);
+        std::mem::swap(&mut va, &mut vb);
+        std::mem::swap(&mut la, &mut lb);
+    }
+    (va, la)
+}
+
+/// Brute force labels, for tests: argmin power over all sites, ties to the larger linear index
+/// (the same as larger z, then y, then x).
+pub fn power_labels_brute(dims: [usize; 3], dt: &[i32]) -> (Vec<i64>, Vec<u32>) {
+    let sites: Vec<usize> = (0..dt.len()).filter(|&i| dt[i] > 0).collect();
+    let c = |i: usize| crate::volume::coords(dims, i);
+    (0..dt.len())
+        .map(|q| {
+            let cq = c(q);
+            let mut best = (i64::MAX, NONE);
+            for &s in &sites {
+                let cs = c(s);
+                let d2: i64 = (0..3).map(|a| (cq[a] as i64 - cs[a] as i64).pow(2)).sum();
+                let p = d2 - dt[s] as i64;
+                if p <= best.0 {
+                    best = (p, s as u32);
+                }
+            }
+            best
+        })
+        .unzip()
+}

@@ -1,0 +1,137 @@
+//! Reverse EDT (union of arbitrary balls) and its resampled form used for the error at the
+//! finest grid: sites on a (coarse) lattice, weight W, query q inside iff
+//! `min_c |X_q − P_c|² − W_c < 0`. Separable, one axis at a time; each pass may move its axis
+//! from the site lattice to the query lattice (`Scale`). CPU twins of
+//! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl` and `shaders/hamming.wgsl`.
+use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF};
+use crate::error::{Error, Result};
+use crate::volume::Grid;
+use rayon::prelude::*;
+
+/// The largest weight the kernels accept: keeps every separator inside `i32` (see
+/// [`crate::volume::MAX_AXIS`]).
+pub const MAX_WEIGHT: i64 = 1 << 28;
+
+/// A site for the reverse transform: linear index in the site lattice and weight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Site {
+    pub index: u32,
+    pub weight: i32,
+}
+
+/// Checks that a weight is in the supported range.
+pub fn check_weight(w: i64) -> Result<i32> {
+    if w <= 0 || w > MAX_WEIGHT {
+        return Err(Error::Overflow(format!(
+            "ball weight {w} outside 1..={MAX_WEIGHT} (the kernels' 32-bit range)"
+        )));
+    }
+    Ok(w as i32)
+}
+
+/// Initial values: `−W` at each site (the largest weight when several share a voxel), INF
+/// elsewhere.
+pub fn ball_scatter(len: usize, sites: &[Site], out: &mut [i32]) {
+    debug_assert_eq!(out.len(), len);
+    out.iter_mut().for_each(|v| *v = INF);
+    for s in sites {
+        let v = &mut out[s.index as usize];
+        *v = (*v).min(-s.weight);
+    }
+}
+
+/// One pass along `axis`: the input has extents `din`, the output `dout` (equal except along
+/// `axis`); `out(k) = min_j (qs·k − ps·j − po)² + inp(j)` along each line.
+pub fn reverse_pass(
+    din: [usize; 3],
+    dout: [usize; 3],
+    axis: usize,
+    sc: Scale,
+    inp: &[i32],
+    out: &mut [i32],
+) {
+    let n_in = din[axis];
+    let n_out = dout[axis];
+    let op = SharedMut(out.as_mut_ptr());
+    (0..line_count(dout, axis)).into_par_iter().for_each_init(
+        || vec![0i32; n_out],
+        |buf, l| {
+            let li = line_of(din, axis, l);
+            let lo = line_of(dout, axis, l);
+            envelope_line(sc, n_in, |j| inp[li.base + j * li.stride], buf, |_, _| {});
+            for (k, &v) in buf.iter().enumerate() {
+                // SAFETY: lines are disjoint.
+                unsafe { op.write(lo.base + k * lo.stride, v) };
+            }
+        },
+    );
+}
+
+/// Runs the passes from the site lattice `dsite` (with `d` axes) to the query lattice `dq`.
+/// Site j along an axis sits at `ps·j + po`, query k at `qs·k`.
+pub fn reverse_values(
+    dsite: [usize; 3],
+    dq: [usize; 3],
+    d: usize,
+    sc: Scale,
+    sites: &[Site],
+) -> Vec<i32> {
+    let mut cur_dims = dsite;
+    let mut cur = vec![0i32; dsite.iter().product()];
+    ball_scatter(cur.len(), sites, &mut cur);
+    for axis in 0..d {
+        let mut nd = cur_dims;
+        nd[axis] = dq[axis];
+        let mut next = vec![0i32; nd.iter().product()];
+        reverse_pass(cur_dims, nd, axis, sc, &cur, &mut next);
+        cur = next;
+        cur_dims = nd;
+    }
+    cur
+}
+
+/// Inside test of the reverse transform (CPU twin of `shaders/inside.wgsl`).
+pub fn inside(val: &[i32], out: &mut [u8]) {
+    out.par_iter_mut().zip(val.par_iter()).for_each(|(o, &v)| *o = (v < 0) as u8);
+}
+
+/// The union of open balls `{ q : |q − c|² < r2 }` centred on the grid `dims`, clipped to it.
+pub fn reverse_edt(dims: &[usize], balls: &[(u32, i64)]) -> Result<Grid> {
+    let mut g = Grid::new(dims)?;
+    let d3 = g.dims3();
+    let sites = balls
+        .iter()
+        .map(|&(index, r2)| Ok(Site { index, weight: check_weight(r2)? }))
+        .collect::<Result<Vec<_>>>()?;
+    let val = reverse_values(d3, d3, dims.len(), Scale::UNIT, &sites);
+    inside(&val, g.data_mut());
+    Ok(g)
+}
+
+/// Counts, over the query grid, voxels inside the union that are not object voxels
+/// (`extra`) and object voxels outside it (`missed`).
+pub fn hamming(val: &[i32], object: &[u8]) -> (u64, u64) {
+    val.par_iter()
+        .zip(object.par_iter())
+        .map(|(&v, &o)| {
+            let inside = v < 0;
+            ((inside && o == 0) as u64, (!inside && o != 0) as u64)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// Brute-force union of balls, for tests.
+pub fn reverse_edt_brute(dims: &[usize], balls: &[(u32, i64)]) -> Grid {
+    let mut g = Grid::new(dims).expect("dims");
+    let d3 = g.dims3();
+    for i in 0..g.len() {
+        let q = g.coords(i);
+        let inside = balls.iter().any(|&(c, r2)| {
+            let c = crate::volume::coords(d3, c as usize);
+            let d2: i64 = (0..3).map(|a| (q[a] as i64 - c[a] as i64).pow(2)).sum();
+            d2 < r2
+        });
+        g.set(i, inside);
+    }
+    g
+}

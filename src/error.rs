@@ -1,0 +1,56 @@
+//! The crate's one error type.
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the library. Messages are one line and name the file when
+/// there is one.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file's content is malformed.
+    #[error("{}: {msg}", path.display())]
+    Format { path: PathBuf, msg: String },
+    /// Grid dimensions that cannot be represented.
+    #[error("invalid dimensions {dims:?}: {msg}")]
+    Dims { dims: Vec<usize>, msg: String },
+    /// No voxel is above the threshold.
+    #[error("empty object: no voxel is above the threshold")]
+    EmptyObject,
+    /// Border mode `ignore` on a grid without any background voxel.
+    #[error("the object fills the whole grid: border mode 'ignore' has no background voxel, so the distance transform is infinite (use --border background)")]
+    NoBackground,
+    /// A parameter out of range.
+    #[error("invalid argument: {0}")]
+    Invalid(String),
+    /// An intermediate would overflow the 32-bit integer arithmetic of the kernels.
+    #[error("overflow: {0}")]
+    Overflow(String),
+    /// No GPU adapter could be found.
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    /// A GPU operation failed (validation, device loss, out of memory, mapping).
+    #[error("GPU: {0}")]
+    Gpu(String),
+    /// A sphere-tree file is malformed.
+    #[error("{}: {msg}", path.display())]
+    Tree { path: PathBuf, msg: String },
+}
+
+/// Result with the crate's error.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Shorthand for a format error in `path`.
+    pub fn format(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
+        Error::Format { path: path.into(), msg: msg.into() }
+    }
+    /// Shorthand for an I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}
