@@ -3,6 +3,9 @@
 pub mod backend;
 pub mod cpu;
 pub mod error;
+pub mod gpu;
+pub mod io;
+pub mod shapes;
 pub mod volume;
 
 pub use error::{Error, Result};

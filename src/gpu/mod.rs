@@ -1,0 +1,1 @@
+//! GPU backend: WGSL kernels on wgpu/Vulkan (being written).

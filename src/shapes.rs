@@ -1,0 +1,1 @@
+//! Built-in generated shapes (being written).
