@@ -6,6 +6,8 @@ pub mod error;
 pub mod gpu;
 pub mod io;
 pub mod shapes;
+pub mod tree;
+pub mod verify;
 pub mod volume;
 
 pub use error::{Error, Result};
