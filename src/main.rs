@@ -1,1 +1,374 @@
-fn main(){}
+//! The `hdma` command line: distance transforms, medial axes and sphere-trees of voxel objects.
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use hdma::backend::{Backend, CpuBackend};
+use hdma::cpu::edt::Border;
+use hdma::io::{read_image, same_file, write_atomic, ReadOptions};
+use hdma::tree::{build, Algorithm, BuildOptions, BuildStats, SphereTree};
+use hdma::volume::{coords, Grid};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The built-in object used when no input is given.
+const DEFAULT_SHAPE: &str = "balls:96";
+
+#[derive(Parser)]
+#[command(name = "hdma", version, about = "Sphere-trees of voxel objects from a Hierarchical Discrete Medial Axis, on the GPU", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args, Clone)]
+struct Common {
+    /// Where the per-voxel stages run: gpu (Vulkan through wgpu), cpu, or auto (gpu when an
+    /// adapter exists, else cpu).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, global = true)]
+    backend: BackendChoice,
+    /// Print the device and per-level progress.
+    #[arg(short, long, global = true)]
+    verbose: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BackendChoice {
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+#[derive(Args, Clone)]
+struct Input {
+    /// Input volume (.vol, .longvol, .pgm3d, .pgm, .raw).
+    input: Option<PathBuf>,
+    /// A built-in shape instead of a file: NAME[:SIZE[:SEED]] with NAME one of ball,
+    /// ellipsoid, torus, box, balls, disk, ring (e.g. ball:64, torus:96x96x48).
+    #[arg(long, conflicts_with = "input")]
+    shape: Option<String>,
+    /// Foreground = voxel value > threshold.
+    #[arg(long, default_value_t = 0)]
+    threshold: u64,
+    /// Extents of a .raw input, e.g. 64,64,32.
+    #[arg(long, value_delimiter = ',')]
+    raw_dims: Option<Vec<usize>>,
+    /// Bytes per voxel of a .raw input (1, 2, 4 or 8, little-endian).
+    #[arg(long)]
+    raw_bytes: Option<usize>,
+}
+
+#[derive(Args, Clone)]
+struct Output {
+    /// Output file.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Subcommand, Clone)]
+enum Command {
+    /// Squared Euclidean distance transform: little-endian u32 per voxel, x fastest.
+    Edt {
+        #[command(flatten)]
+        input: Input,
+        #[command(flatten)]
+        output: Output,
+        /// background: outside the grid is background; ignore: only in-grid background counts.
+        #[arg(long, default_value = "background")]
+        border: Border,
+    },
+    /// Reduced discrete medial axis: one ball per line `x y z r2` (2-D: `x y r2`), 0-based.
+    Rdma {
+        #[command(flatten)]
+        input: Input,
+        #[command(flatten)]
+        output: Output,
+        #[arg(long, default_value = "background")]
+        border: Border,
+    },
+    /// Build a sphere-tree and write it as JSON (schema in the README).
+    Build {
+        #[command(flatten)]
+        input: Input,
+        /// Output JSON; without it only the summary is printed.
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Replace the output file if it exists.
+        #[arg(long)]
+        force: bool,
+        #[arg(long, default_value = "extended")]
+        algorithm: Algorithm,
+        /// Pyramid factor (≥ 2).
+        #[arg(long, default_value_t = 2)]
+        factor: usize,
+        #[arg(long, default_value = "background")]
+        border: Border,
+        /// Also record the Sphere-DAG (Algorithm 1) parents of every sphere (reversible only).
+        #[arg(long)]
+        dag: bool,
+    },
+    /// Check a sphere-tree against its input: coverage (G1), nesting (G2), exact leaves (G3).
+    Verify {
+        /// The tree JSON written by `hdma build`.
+        tree: PathBuf,
+        #[command(flatten)]
+        input: Input,
+    },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("hdma: error: {e:#}");
+            std::process::exit(2);
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<i32> {
+    let command = cli.command.unwrap_or(Command::Build {
+        input: Input {
+            input: None,
+            shape: None,
+            threshold: 0,
+            raw_dims: None,
+            raw_bytes: None,
+        },
+        out: None,
+        force: false,
+        algorithm: Algorithm::Extended,
+        factor: 2,
+        border: Border::Background,
+        dag: false,
+    });
+    if let Command::Verify { tree, input } = &command {
+        return verify_cmd(tree, input);
+    }
+    let common = cli.common;
+    match common.backend {
+        BackendChoice::Cpu => run_on(&mut CpuBackend, &command, &common),
+        BackendChoice::Gpu => {
+            let mut gpu = hdma::gpu::GpuBackend::new().context("--backend gpu")?;
+            run_on(&mut gpu, &command, &common)
+        }
+        BackendChoice::Auto => match hdma::gpu::GpuBackend::new() {
+            Ok(mut gpu) => run_on(&mut gpu, &command, &common),
+            Err(e) => {
+                eprintln!("hdma: no GPU ({e}); running on the CPU");
+                run_on(&mut CpuBackend, &command, &common)
+            }
+        },
+    }
+}
+
+/// Loads the input grid (a file or a built-in shape) and a name for messages.
+fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Option<PathBuf>)> {
+    if let Some(path) = &input.input {
+        let opts = ReadOptions {
+            raw_dims: input.raw_dims.clone(),
+            raw_bytes: input.raw_bytes,
+        };
+        let image = read_image(path, &opts)?;
+        let grid = image
+            .threshold(input.threshold)
+            .with_context(|| path.display().to_string())?;
+        return Ok((grid, path.display().to_string(), Some(path.clone())));
+    }
+    let spec = match (&input.shape, default_shape) {
+        (Some(s), _) => s.clone(),
+        (None, Some(d)) => d.to_string(),
+        (None, None) => bail!("no input: give a volume file or --shape NAME:SIZE"),
+    };
+    let grid = hdma::shapes::parse_shape(&spec)?;
+    Ok((grid, format!("shape {spec}"), None))
+}
+
+/// Refuses an output that is the input.
+fn check_output(out: &Path, input: &Option<PathBuf>) -> Result<()> {
+    if let Some(i) = input {
+        if same_file(out, i) {
+            bail!(
+                "{}: the output would overwrite the input; choose another --out",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Result<i32> {
+    if common.verbose {
+        eprintln!("hdma: device: {}", backend.describe());
+    }
+    match command {
+        Command::Edt {
+            input,
+            output,
+            border,
+        } => {
+            let (grid, _, path) = load(input, None)?;
+            check_output(&output.out, &path)?;
+            let t = Instant::now();
+            let field = backend.upload(&grid)?;
+            let dt = backend.edt(&field, *border)?;
+            if common.verbose {
+                eprintln!("hdma: edt of {:?} in {:.3} s", grid.dims(), t.elapsed().as_secs_f64());
+            }
+            write_atomic(&output.out, output.force, |w| {
+                let bytes: Vec<u8> = dt.iter().flat_map(|&v| (v as u32).to_le_bytes()).collect();
+                w.write_all(&bytes)
+                    .map_err(|e| hdma::Error::io(&output.out, e))
+            })?;
+            Ok(0)
+        }
+        Command::Rdma {
+            input,
+            output,
+            border,
+        } => {
+            let (grid, _, path) = load(input, None)?;
+            check_output(&output.out, &path)?;
+            if grid.count() == 0 {
+                return Err(hdma::Error::EmptyObject.into());
+            }
+            let field = backend.upload(&grid)?;
+            let (_, balls) = backend.medial_axis(&field, *border)?;
+            let d3 = grid.dims3();
+            let mut text = String::with_capacity(balls.len() * 16);
+            for b in &balls {
+                let c = coords(d3, b.index as usize);
+                let cs: Vec<String> = c[..grid.d()].iter().map(|v| v.to_string()).collect();
+                text.push_str(&format!("{} {}\n", cs.join(" "), b.r2));
+            }
+            write_atomic(&output.out, output.force, |w| {
+                w.write_all(text.as_bytes())
+                    .map_err(|e| hdma::Error::io(&output.out, e))
+            })?;
+            if common.verbose {
+                eprintln!("hdma: {} balls", balls.len());
+            }
+            Ok(0)
+        }
+        Command::Build {
+            input,
+            out,
+            force,
+            algorithm,
+            factor,
+            border,
+            dag,
+        } => {
+            let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
+            if let Some(out) = out {
+                check_output(out, &path)?;
+                if !force && out.exists() {
+                    bail!("{}: file exists (use --force to overwrite)", out.display());
+                }
+            }
+            let opts = BuildOptions {
+                algorithm: *algorithm,
+                factor: *factor,
+                border: *border,
+                dag: *dag,
+            };
+            let verbose = common.verbose;
+            let mut progress = |s: &str| {
+                if verbose {
+                    eprintln!("hdma: {s}");
+                }
+            };
+            let (tree, stats) = build(backend, &grid, &opts, &mut progress)?;
+            if let Some(out) = out {
+                write_atomic(out, *force, |w| {
+                    serde_json::to_writer(&mut *w, &tree).map_err(|e| hdma::Error::Format {
+                        path: out.clone(),
+                        msg: e.to_string(),
+                    })?;
+                    w.write_all(b"\n").map_err(|e| hdma::Error::io(out, e))
+                })?;
+            }
+            print_summary(&name, &grid, &tree, &stats, &backend.describe(), out.as_deref());
+            Ok(0)
+        }
+        Command::Verify { .. } => unreachable!("handled before the backend is chosen"),
+    }
+}
+
+fn print_summary(
+    name: &str,
+    grid: &Grid,
+    tree: &SphereTree,
+    stats: &BuildStats,
+    device: &str,
+    out: Option<&Path>,
+) {
+    println!(
+        "{name}: {:?} grid, {} object voxels, {:?} tree, factor {}, on {device}",
+        grid.dims(),
+        tree.object_voxels,
+        tree.algorithm,
+        tree.factor
+    );
+    println!("{:>5} {:>6} {:>16} {:>9} {:>9}", "level", "scale", "grid", "spheres", "error %");
+    for (i, l) in tree.levels.iter().enumerate() {
+        println!(
+            "{:>5} {:>6} {:>16} {:>9} {:>9.3}",
+            i,
+            l.scale,
+            format!("{:?}", l.dims),
+            l.spheres.len(),
+            l.error_percent
+        );
+    }
+    println!(
+        "time {:.3} s (medial axis {:.3}, OR {:.3}, linking {:.3}, extension {:.3}, errors {:.3})",
+        stats.total.as_secs_f64(),
+        stats.medial_axis.as_secs_f64(),
+        stats.or_reduce.as_secs_f64(),
+        stats.linking.as_secs_f64(),
+        stats.extension.as_secs_f64(),
+        stats.error.as_secs_f64()
+    );
+    if let Some(out) = out {
+        println!("wrote {}", out.display());
+    }
+}
+
+fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
+    let tree = hdma::verify::read_tree(tree_path)?;
+    let (grid, name, _) = load(input, None)?;
+    let rep = hdma::verify::verify(&tree, &grid);
+    println!("{} against {name}:", tree_path.display());
+    println!(
+        "{:>5} {:>9} {:>10} {:>9} {:>9} {:>11} {:>13}",
+        "level", "spheres", "uncovered", "error %", "claimed %", "not nested", "worst slack"
+    );
+    for (i, l) in rep.levels.iter().enumerate() {
+        println!(
+            "{:>5} {:>9} {:>10} {:>9.3} {:>9.3} {:>11} {:>13.3e}",
+            i,
+            l.spheres,
+            l.uncovered,
+            l.error_percent,
+            l.claimed_error_percent,
+            l.not_nested,
+            if l.worst_nesting.is_finite() { l.worst_nesting } else { 0.0 }
+        );
+    }
+    for p in &rep.problems {
+        println!("problem: {p}");
+    }
+    let yn = |b: bool| if b { "holds" } else { "FAILS" };
+    println!("G1 coverage: {}", yn(rep.g1));
+    match rep.g2 {
+        Some(b) => println!("G2 nesting: {}", yn(b)),
+        None => println!("G2 nesting: not required ({:?} tree)", tree.algorithm),
+    }
+    println!("G3 exact leaves: {}", yn(rep.leaves_exact));
+    Ok(if rep.ok() { 0 } else { 1 })
+}
