@@ -6,7 +6,7 @@ use crate::cpu::envelope::Scale;
 use crate::cpu::or_reduce::or_reduce;
 use crate::cpu::power::power_labels;
 use crate::cpu::rdma::{rdma, Ball};
-use crate::cpu::reverse::{hamming, reverse_values, inside, Site};
+use crate::cpu::reverse::{hamming, inside, reverse_values, Site};
 use crate::error::{Error, Result};
 use crate::volume::{dims3, Grid};
 
@@ -29,7 +29,8 @@ pub trait Backend {
     /// Squared EDT alone (the `edt` command).
     fn edt(&mut self, f: &Self::Field, border: Border) -> Result<Vec<i32>>;
     /// DT², power labels and the RDMA (balls in increasing index order) of a field.
-    fn medial_axis(&mut self, f: &Self::Field, border: Border) -> Result<(Self::Labels, Vec<Ball>)>;
+    fn medial_axis(&mut self, f: &Self::Field, border: Border)
+        -> Result<(Self::Labels, Vec<Ball>)>;
     /// DT² of an analysed level.
     fn read_dt(&mut self, l: &Self::Labels) -> Result<Vec<i32>>;
     /// Final power values and labels of every voxel.
@@ -86,7 +87,15 @@ impl Backend for CpuBackend {
         let dt = edt(f, border)?;
         let (val, lab) = power_labels(f.dims3(), f.d(), &dt);
         let balls = rdma(&dt, &val, &lab);
-        Ok((CpuLabels { dims: f.dims().to_vec(), dt, val, lab }, balls))
+        Ok((
+            CpuLabels {
+                dims: f.dims().to_vec(),
+                dt,
+                val,
+                lab,
+            },
+            balls,
+        ))
     }
     fn read_dt(&mut self, l: &CpuLabels) -> Result<Vec<i32>> {
         Ok(l.dt.clone())
@@ -99,7 +108,10 @@ impl Backend for CpuBackend {
             .iter()
             .map(|&p| {
                 l.lab.get(p as usize).copied().ok_or_else(|| {
-                    Error::Invalid(format!("label query {p} outside a grid of {} voxels", l.lab.len()))
+                    Error::Invalid(format!(
+                        "label query {p} outside a grid of {} voxels",
+                        l.lab.len()
+                    ))
                 })
             })
             .collect()

@@ -10,7 +10,10 @@ pub const MAX_VOXELS: usize = (u32::MAX - 1) as usize;
 
 /// Validates dimensions; returns the number of voxels.
 pub fn check_dims(dims: &[usize]) -> Result<usize> {
-    let bad = |msg: &str| Error::Dims { dims: dims.to_vec(), msg: msg.to_string() };
+    let bad = |msg: &str| Error::Dims {
+        dims: dims.to_vec(),
+        msg: msg.to_string(),
+    };
     if dims.is_empty() || dims.len() > 3 {
         return Err(bad("between 1 and 3 axes are supported"));
     }
@@ -18,14 +21,20 @@ pub fn check_dims(dims: &[usize]) -> Result<usize> {
         return Err(bad("every axis needs at least one voxel"));
     }
     if let Some(&n) = dims.iter().find(|&&n| n > MAX_AXIS) {
-        return Err(bad(&format!("axis of {n} voxels exceeds the supported maximum {MAX_AXIS}")));
+        return Err(bad(&format!(
+            "axis of {n} voxels exceeds the supported maximum {MAX_AXIS}"
+        )));
     }
     let mut total: usize = 1;
     for &n in dims {
-        total = total.checked_mul(n).ok_or_else(|| bad("voxel count overflows"))?;
+        total = total
+            .checked_mul(n)
+            .ok_or_else(|| bad("voxel count overflows"))?;
     }
     if total > MAX_VOXELS {
-        return Err(bad(&format!("{total} voxels exceed the supported maximum {MAX_VOXELS}")));
+        return Err(bad(&format!(
+            "{total} voxels exceed the supported maximum {MAX_VOXELS}"
+        )));
     }
     Ok(total)
 }
@@ -41,7 +50,10 @@ impl Grid {
     /// An all-background grid.
     pub fn new(dims: &[usize]) -> Result<Self> {
         let n = check_dims(dims)?;
-        Ok(Grid { dims: dims.to_vec(), data: vec![0; n] })
+        Ok(Grid {
+            dims: dims.to_vec(),
+            data: vec![0; n],
+        })
     }
 
     /// A grid from 0/1 (or any nonzero = inside) bytes.
@@ -54,7 +66,10 @@ impl Grid {
             });
         }
         let data = data.into_iter().map(|v| (v != 0) as u8).collect();
-        Ok(Grid { dims: dims.to_vec(), data })
+        Ok(Grid {
+            dims: dims.to_vec(),
+            data,
+        })
     }
 
     /// A grid whose voxel `p` is inside iff `f(p)` (coordinates padded to 3 with zeros).
@@ -199,6 +214,9 @@ impl Image {
             Values::U32(v) => v.iter().map(|&x| (x as u64 > threshold) as u8).collect(),
             Values::U64(v) => v.iter().map(|&x| (x > threshold) as u8).collect(),
         };
-        Ok(Grid { dims: self.dims.clone(), data })
+        Ok(Grid {
+            dims: self.dims.clone(),
+            data,
+        })
     }
 }

@@ -23,7 +23,9 @@ impl std::str::FromStr for Border {
         match s {
             "background" => Ok(Border::Background),
             "ignore" => Ok(Border::Ignore),
-            _ => Err(Error::Invalid(format!("border mode '{s}': expected background or ignore"))),
+            _ => Err(Error::Invalid(format!(
+                "border mode '{s}': expected background or ignore"
+            ))),
         }
     }
 }
@@ -36,7 +38,11 @@ pub fn edt_first(d: [usize; 3], border: Border, f: &[u8], out: &mut [i32]) {
         let line = line_of(d, 0, l);
         // Forward: distance to the last background voxel on the left (position -1 counts in
         // background mode).
-        let mut last: i32 = if border == Border::Background { -1 } else { INF };
+        let mut last: i32 = if border == Border::Background {
+            -1
+        } else {
+            INF
+        };
         let mut fwd = vec![INF; n];
         for (i, fw) in fwd.iter_mut().enumerate() {
             let p = line.base + i;
@@ -47,7 +53,11 @@ pub fn edt_first(d: [usize; 3], border: Border, f: &[u8], out: &mut [i32]) {
                 *fw = i as i32 - last;
             }
         }
-        let mut last: i32 = if border == Border::Background { n as i32 } else { INF };
+        let mut last: i32 = if border == Border::Background {
+            n as i32
+        } else {
+            INF
+        };
         for i in (0..n).rev() {
             let p = line.base + i;
             if f[p] == 0 {
@@ -73,7 +83,13 @@ pub fn edt_pass(d: [usize; 3], axis: usize, border: Border, inp: &[i32], out: &m
         || vec![0i32; n],
         |buf, l| {
             let line = line_of(d, axis, l);
-            envelope_line(Scale::UNIT, n, |j| inp[line.base + j * line.stride], buf, |_, _| {});
+            envelope_line(
+                Scale::UNIT,
+                n,
+                |j| inp[line.base + j * line.stride],
+                buf,
+                |_, _| {},
+            );
             for (k, &v) in buf.iter().enumerate() {
                 let mut v = v;
                 if border == Border::Background {

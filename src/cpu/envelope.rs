@@ -25,7 +25,11 @@ pub struct Scale {
 
 impl Scale {
     /// Sites and queries on the same grid.
-    pub const UNIT: Scale = Scale { qs: 1, ps: 1, po: 0 };
+    pub const UNIT: Scale = Scale {
+        qs: 1,
+        ps: 1,
+        po: 0,
+    };
 }
 
 /// `ceil(a / b)` for `b > 0`, with truncating division as in WGSL.
@@ -124,20 +128,33 @@ pub struct Line {
 
 /// Number of lines along `axis` in a grid of extents `d`.
 pub fn line_count(d: [usize; 3], axis: usize) -> usize {
-    d.iter().enumerate().filter(|&(a, _)| a != axis).map(|(_, &n)| n).product()
+    d.iter()
+        .enumerate()
+        .filter(|&(a, _)| a != axis)
+        .map(|(_, &n)| n)
+        .product()
 }
 
 /// Line number `l` along `axis` in a grid of extents `d` (lines numbered over the other axes,
 /// lower axis fastest), as `shaders/common.wgsl::line_of`.
 pub fn line_of(d: [usize; 3], axis: usize, l: usize) -> Line {
     match axis {
-        0 => Line { base: l * d[0], stride: 1 },
+        0 => Line {
+            base: l * d[0],
+            stride: 1,
+        },
         1 => {
             let x = l % d[0];
             let z = l / d[0];
-            Line { base: x + d[0] * d[1] * z, stride: d[0] }
+            Line {
+                base: x + d[0] * d[1] * z,
+                stride: d[0],
+            }
         }
-        _ => Line { base: l, stride: d[0] * d[1] },
+        _ => Line {
+            base: l,
+            stride: d[0] * d[1],
+        },
     }
 }
 

@@ -16,26 +16,29 @@ pub fn or_reduce(fine: &Grid, f: usize) -> Result<Grid> {
     let d3 = fine.dims3();
     let mut out = Grid::new(&cd)?;
     let src = fine.data();
-    out.data_mut().par_iter_mut().enumerate().for_each(|(i, o)| {
-        let v = crate::volume::coords(c3, i);
-        let lo = [v[0] * f, v[1] * f, v[2] * f];
-        let hi = [
-            (lo[0] + f).min(d3[0]),
-            (lo[1] + f).min(d3[1]),
-            (lo[2] + f).min(d3[2]),
-        ];
-        let mut any = 0u8;
-        'outer: for z in lo[2]..hi[2] {
-            for y in lo[1]..hi[1] {
-                for x in lo[0]..hi[0] {
-                    if src[x + d3[0] * (y + d3[1] * z)] != 0 {
-                        any = 1;
-                        break 'outer;
+    out.data_mut()
+        .par_iter_mut()
+        .enumerate()
+        .for_each(|(i, o)| {
+            let v = crate::volume::coords(c3, i);
+            let lo = [v[0] * f, v[1] * f, v[2] * f];
+            let hi = [
+                (lo[0] + f).min(d3[0]),
+                (lo[1] + f).min(d3[1]),
+                (lo[2] + f).min(d3[2]),
+            ];
+            let mut any = 0u8;
+            'outer: for z in lo[2]..hi[2] {
+                for y in lo[1]..hi[1] {
+                    for x in lo[0]..hi[0] {
+                        if src[x + d3[0] * (y + d3[1] * z)] != 0 {
+                            any = 1;
+                            break 'outer;
+                        }
                     }
                 }
             }
-        }
-        *o = any;
-    });
+            *o = any;
+        });
     Ok(out)
 }

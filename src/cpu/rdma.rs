@@ -24,7 +24,10 @@ pub fn rdma_mark(val: &[i32], lab: &[u32], mark: &mut [u32]) {
 pub fn rdma_compact(mark: &[u32], dt: &[i32]) -> Vec<Ball> {
     (0..mark.len())
         .filter(|&i| mark[i] != 0)
-        .map(|i| Ball { index: i as u32, r2: dt[i] })
+        .map(|i| Ball {
+            index: i as u32,
+            r2: dt[i],
+        })
         .collect()
 }
 

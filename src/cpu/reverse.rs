@@ -92,7 +92,9 @@ pub fn reverse_values(
 
 /// Inside test of the reverse transform (CPU twin of `shaders/inside.wgsl`).
 pub fn inside(val: &[i32], out: &mut [u8]) {
-    out.par_iter_mut().zip(val.par_iter()).for_each(|(o, &v)| *o = (v < 0) as u8);
+    out.par_iter_mut()
+        .zip(val.par_iter())
+        .for_each(|(o, &v)| *o = (v < 0) as u8);
 }
 
 /// The union of open balls `{ q : |q − c|² < r2 }` centred on the grid `dims`, clipped to it.
@@ -101,7 +103,12 @@ pub fn reverse_edt(dims: &[usize], balls: &[(u32, i64)]) -> Result<Grid> {
     let d3 = g.dims3();
     let sites = balls
         .iter()
-        .map(|&(index, r2)| Ok(Site { index, weight: check_weight(r2)? }))
+        .map(|&(index, r2)| {
+            Ok(Site {
+                index,
+                weight: check_weight(r2)?,
+            })
+        })
         .collect::<Result<Vec<_>>>()?;
     let val = reverse_values(d3, d3, dims.len(), Scale::UNIT, &sites);
     inside(&val, g.data_mut());
