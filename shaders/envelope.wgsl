@@ -1,0 +1,91 @@
+// The 1-D lower envelope of parabolas, line for line as src/cpu/envelope.rs. Prepended (after
+// params.wgsl) to the line kernels edt_pass, power_pass and reverse_pass, which define:
+//   site_g(j: u32) -> i32         value of site j (INF = no site)
+//   line_ld(k: u32) -> i32        element k of the output line (the stack lives there)
+//   line_st(k: u32, v: i32)
+//   emit(k: u32, s: i32, v: i32)  query k has value v and winning site s (-1: none); it must
+//                                 store v (or what the kernel makes of it) at line element k.
+// The stack entry q is packed `s | t << 16` and sits at line element q; entry q is only read at
+// queries k >= q, and k = q is read before emit overwrites it.
+
+struct Scale {
+    qs: i32,
+    ps: i32,
+    po: i32,
+}
+
+// ceil(a / b) for b > 0, with truncating division.
+fn ceil_div(a: i32, b: i32) -> i32 {
+    if (a >= 0) {
+        return (a + b - 1) / b;
+    }
+    return -((-a) / b);
+}
+
+fn power(sc: Scale, k: i32, j: i32, g: i32) -> i32 {
+    let d = sc.qs * k - (sc.ps * j + sc.po);
+    return d * d + g;
+}
+
+fn separator(sc: Scale, i: i32, gi: i32, u: i32, gu: i32) -> i32 {
+    let pi = sc.ps * i + sc.po;
+    let pu = sc.ps * u + sc.po;
+    let num = pu * pu - pi * pi + gu - gi;
+    let den = 2 * sc.qs * (pu - pi);
+    return ceil_div(num, den);
+}
+
+fn envelope_line(sc: Scale, n_in: u32, n_out: u32) {
+    // Phase 1: the stack of sites that own a part of the line, from left to right.
+    var nq: u32 = 0u;
+    for (var j: u32 = 0u; j < n_in; j = j + 1u) {
+        let gj = site_g(j);
+        if (gj == INF) {
+            continue;
+        }
+        let ju = i32(j);
+        loop {
+            if (nq == 0u) {
+                break;
+            }
+            let e = line_ld(nq - 1u);
+            let s = e & 0xFFFF;
+            let t = e >> 16u;
+            if (power(sc, t, ju, gj) <= power(sc, t, s, site_g(u32(s)))) {
+                nq = nq - 1u;
+            } else {
+                break;
+            }
+        }
+        if (nq == 0u) {
+            line_st(0u, ju);
+            nq = 1u;
+        } else {
+            let s = line_ld(nq - 1u) & 0xFFFF;
+            let w = separator(sc, s, site_g(u32(s)), ju, gj);
+            // `(w as usize) < n_out` on the CPU: a negative w never fits.
+            if (bitcast<u32>(w) < n_out) {
+                line_st(nq, ju | (w << 16u));
+                nq = nq + 1u;
+            }
+        }
+    }
+    // Phase 2: from right to left, each query takes the site whose region holds it.
+    if (nq == 0u) {
+        for (var k: u32 = 0u; k < n_out; k = k + 1u) {
+            emit(k, -1, INF);
+        }
+        return;
+    }
+    var q: u32 = nq - 1u;
+    for (var kk: u32 = n_out; kk > 0u; kk = kk - 1u) {
+        let k = kk - 1u;
+        let e = line_ld(q);
+        let s = e & 0xFFFF;
+        let t = e >> 16u;
+        emit(k, s, power(sc, i32(k), s, site_g(u32(s))));
+        if (i32(k) == t && q > 0u) {
+            q = q - 1u;
+        }
+    }
+}

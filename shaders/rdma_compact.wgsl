@@ -1,0 +1,23 @@
+// RDMA compaction: every marked site is appended as (index, dt) to `list` at a slot taken
+// from `cursor`; the host sorts the list by index, which gives the CPU order.
+// One thread per voxel. Twin of src/cpu/rdma.rs::rdma_compact.
+// Bindings: mark (u32, read), dt (i32, read), list (u32 pairs, write), cursor (atomic u32).
+
+@compute @workgroup_size(64)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let i = thread_id(wg, nwg, li);
+    if (i >= P.threads) {
+        return;
+    }
+    if (mark_ld(i) != 0u) {
+        let slot = atomicAdd(&cursor[0], 1u);
+        if (slot < P.count) {
+            list[2u * slot] = i;
+            list[2u * slot + 1u] = bitcast<u32>(dt_ld(i));
+        }
+    }
+}

@@ -1,0 +1,218 @@
+//! Adapter selection and the device context shared by every kernel.
+//!
+//! The adapter is chosen from [`AdapterOptions`]: by default the Vulkan backend, overridden by
+//! the `WGPU_BACKEND` environment variable (wgpu's comma list: `vulkan`, `gl`, ...), and, when
+//! `WGPU_ADAPTER_NAME` is set, the first adapter whose name contains it (case-insensitive).
+//! Without a name, a discrete GPU is preferred over an integrated, virtual, then CPU one.
+use crate::error::{Error, Result};
+use crate::gpu::kernels::Kernels;
+use std::sync::{Arc, Mutex};
+
+/// Which adapter to open.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AdapterOptions {
+    /// Backends to search.
+    pub backends: wgpu::Backends,
+    /// Case-insensitive substring of the adapter name, or any adapter when `None`.
+    pub adapter_name: Option<String>,
+}
+
+impl Default for AdapterOptions {
+    /// Vulkan, any adapter (environment ignored).
+    fn default() -> Self {
+        AdapterOptions {
+            backends: wgpu::Backends::VULKAN,
+            adapter_name: None,
+        }
+    }
+}
+
+impl AdapterOptions {
+    /// The defaults overridden by `WGPU_BACKEND` and `WGPU_ADAPTER_NAME`.
+    pub fn from_env() -> Self {
+        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN);
+        let adapter_name = std::env::var("WGPU_ADAPTER_NAME")
+            .ok()
+            .filter(|s| !s.is_empty());
+        AdapterOptions {
+            backends,
+            adapter_name,
+        }
+    }
+}
+
+/// What went wrong on the device outside an error scope (device loss, uncaptured errors).
+#[derive(Default)]
+pub(crate) struct Faults {
+    pub lost: Option<String>,
+    pub uncaptured: Option<String>,
+}
+
+/// A wgpu device and queue with the hdma kernels compiled for it. Shared (through `Arc`) by
+/// every [`crate::gpu::GpuBackend`] built on it.
+pub struct GpuContext {
+    pub(crate) device: wgpu::Device,
+    pub(crate) queue: wgpu::Queue,
+    pub(crate) info: Option<wgpu::AdapterInfo>,
+    pub(crate) faults: Arc<Mutex<Faults>>,
+    pub(crate) kernels: Kernels,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.describe())
+            .finish()
+    }
+}
+
+fn backends_name(b: wgpu::Backends) -> String {
+    if b == wgpu::Backends::VULKAN {
+        "Vulkan".to_string()
+    } else {
+        format!("{b:?}")
+    }
+}
+
+impl GpuContext {
+    /// Opens the adapter chosen by [`AdapterOptions::from_env`].
+    pub fn new() -> Result<Self> {
+        Self::with_options(&AdapterOptions::from_env())
+    }
+
+    /// Opens the adapter chosen by `opts`, requesting the adapter's own limits (so that large
+    /// storage bindings are allowed) and no optional feature.
+    pub fn with_options(opts: &AdapterOptions) -> Result<Self> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = opts.backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapters = pollster::block_on(instance.enumerate_adapters(opts.backends));
+        let seen: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+        let rank = |t: wgpu::DeviceType| match t {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            wgpu::DeviceType::Cpu => 3,
+            wgpu::DeviceType::Other => 4,
+        };
+        let mut candidates: Vec<wgpu::Adapter> = adapters
+            .into_iter()
+            .filter(|a| match &opts.adapter_name {
+                Some(n) => a.get_info().name.to_lowercase().contains(&n.to_lowercase()),
+                None => true,
+            })
+            .collect();
+        candidates.sort_by_key(|a| rank(a.get_info().device_type));
+        let Some(adapter) = candidates.into_iter().next() else {
+            let which = backends_name(opts.backends);
+            let msg =
+                match &opts.adapter_name {
+                    Some(n) => format!(
+                    "no {which} adapter whose name contains '{n}' (adapters found: {}); unset or \
+                     change WGPU_ADAPTER_NAME, or set WGPU_BACKEND",
+                    if seen.is_empty() { "none".to_string() } else { seen.join(", ") }
+                ),
+                    None => format!(
+                    "no {which} adapter found; on Debian/Ubuntu install the software driver with \
+                     `apt-get install mesa-vulkan-drivers` (lavapipe), or set \
+                     WGPU_BACKEND/WGPU_ADAPTER_NAME"
+                ),
+                };
+            return Err(Error::NoAdapter(msg));
+        };
+        let info = adapter.get_info();
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("hdma"),
+            required_features: wgpu::Features::empty(),
+            required_limits: adapter.limits(),
+            experimental_features: wgpu::ExperimentalFeatures::default(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::Gpu(format!("requesting a device from {}: {e}", info.name)))?;
+        Self::build(device, queue, Some(info))
+    }
+
+    /// Wraps a device the caller created. The device's limits decide the largest buffers (see
+    /// [`crate::gpu::GpuBackend`]); wgpu's defaults allow 128 MiB bindings. This installs a
+    /// device-lost callback and an uncaptured-error handler on the device.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Result<Self> {
+        Self::build(device, queue, None)
+    }
+
+    fn build(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: Option<wgpu::AdapterInfo>,
+    ) -> Result<Self> {
+        let faults = Arc::new(Mutex::new(Faults::default()));
+        let f = faults.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            if let Ok(mut g) = f.lock() {
+                g.lost = Some(format!("device lost ({reason:?}): {msg}"));
+            }
+        });
+        let f = faults.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut g) = f.lock() {
+                g.uncaptured.get_or_insert_with(|| e.to_string());
+            }
+        }));
+        let kernels = Kernels::new(&device)?;
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            faults,
+            kernels,
+        })
+    }
+
+    /// Adapter name, backend, driver and driver info (or "user-supplied device" when built
+    /// with [`GpuContext::from_device`]).
+    pub fn describe(&self) -> String {
+        match &self.info {
+            Some(i) => format!(
+                "{} ({:?}, {:?}, driver {} {})",
+                i.name, i.backend, i.device_type, i.driver, i.driver_info
+            ),
+            None => "user-supplied wgpu device".to_string(),
+        }
+    }
+
+    /// The adapter's information, when this context opened the adapter itself.
+    pub fn adapter_info(&self) -> Option<&wgpu::AdapterInfo> {
+        self.info.as_ref()
+    }
+
+    /// The device limits in force.
+    pub fn limits(&self) -> wgpu::Limits {
+        self.device.limits()
+    }
+
+    /// The underlying device.
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The underlying queue.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// Fails with the device-loss or uncaptured error recorded since the last check.
+    pub(crate) fn check_faults(&self) -> Result<()> {
+        let mut g = self
+            .faults
+            .lock()
+            .map_err(|_| Error::Gpu("fault lock poisoned".into()))?;
+        if let Some(l) = &g.lost {
+            return Err(Error::Gpu(l.clone()));
+        }
+        if let Some(u) = g.uncaptured.take() {
+            return Err(Error::Gpu(u));
+        }
+        Ok(())
+    }
+}
