@@ -211,11 +211,11 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             output,
             border,
         } => {
-            let (grid, _, path) = load(input, None)?;
+            let (grid, name, path) = load(input, None)?;
             check_output(&output.out, &path)?;
             let t = Instant::now();
-            let field = backend.upload(&grid)?;
-            let dt = backend.edt(&field, *border)?;
+            let field = backend.upload(&grid).context(name.clone())?;
+            let dt = backend.edt(&field, *border).context(name)?;
             if common.verbose {
                 eprintln!("hdma: edt of {:?} in {:.3} s", grid.dims(), t.elapsed().as_secs_f64());
             }
@@ -231,13 +231,13 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             output,
             border,
         } => {
-            let (grid, _, path) = load(input, None)?;
+            let (grid, name, path) = load(input, None)?;
             check_output(&output.out, &path)?;
             if grid.count() == 0 {
-                return Err(hdma::Error::EmptyObject.into());
+                return Err(anyhow::Error::from(hdma::Error::EmptyObject).context(name));
             }
-            let field = backend.upload(&grid)?;
-            let (_, balls) = backend.medial_axis(&field, *border)?;
+            let field = backend.upload(&grid).context(name.clone())?;
+            let (_, balls) = backend.medial_axis(&field, *border).context(name)?;
             let d3 = grid.dims3();
             let mut text = String::with_capacity(balls.len() * 16);
             for b in &balls {
@@ -282,7 +282,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     eprintln!("hdma: {s}");
                 }
             };
-            let (tree, stats) = build(backend, &grid, &opts, &mut progress)?;
+            let (tree, stats) = build(backend, &grid, &opts, &mut progress).context(name.clone())?;
             if let Some(out) = out {
                 write_atomic(out, *force, |w| {
                     serde_json::to_writer(&mut *w, &tree).map_err(|e| hdma::Error::Format {
