@@ -207,10 +207,15 @@ fn first_diff<T: PartialEq + std::fmt::Debug + Copy>(a: &[T], b: &[T]) -> Option
 fn describe_names_the_adapter() {
     let Some(g) = gpu() else { return };
     let d = g.describe();
+    let lim = g.context().limits();
     eprintln!(
-        "adapter: {d}; chunk {} elements; max {} voxels",
+        "adapter: {d}; chunk {} elements; max {} voxels; {} storage buffers per stage, \
+         binding {} B, buffer {} B",
         g.chunk_elements(),
-        g.max_voxels()
+        g.max_voxels(),
+        lim.max_storage_buffers_per_shader_stage,
+        lim.max_storage_buffer_binding_size,
+        lim.max_buffer_size
     );
     assert!(!d.is_empty());
 }
@@ -435,6 +440,39 @@ fn user_supplied_device_works() {
     assert!(gpu.max_voxels() >= 1 << 25);
 }
 
+fn user_device() -> (wgpu::Device, wgpu::Queue) {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN;
+    let instance = wgpu::Instance::new(desc);
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("adapter");
+    pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("user device"),
+        ..Default::default()
+    }))
+    .expect("device")
+}
+
+#[test]
+fn lost_device_is_an_error_not_a_hang() {
+    if context().is_none() {
+        return;
+    }
+    let (device, queue) = user_device();
+    let ctx = Arc::new(GpuContext::from_device(device, queue).expect("context"));
+    let mut gpu = GpuBackend::with_context(ctx.clone()).expect("backend");
+    let g = Grid::from_fn(&[9, 10, 11], |c| c[0] > 2).unwrap();
+    let f = gpu.upload(&g).unwrap();
+    ctx.device().destroy();
+    match gpu.medial_axis(&f, Border::Background) {
+        Err(Error::Gpu(m)) => eprintln!("after destroy: {m}"),
+        Err(e) => panic!("expected a GPU error, got {e}"),
+        Ok(_) => panic!("expected a GPU error on a destroyed device"),
+    }
+    assert!(gpu.upload(&g).is_err());
+}
+
 #[test]
 fn no_adapter_is_a_clear_error() {
     // Needs no GPU: a name that matches nothing, passed explicitly (no process env change).
@@ -545,4 +583,84 @@ fn volgallery_sample_matches_cpu() {
         let p = dir.join(name);
         assert!(compare_file(&mut gpu, &p), "{}", p.display());
     }
+}
+
+// ---- timings and large volumes (ignored: run with --ignored --nocapture) ----------------
+
+fn time_volume(path: &Path, compare: bool) {
+    let Some(mut gpu) = gpu() else { return };
+    if let Some(n) = std::env::var("HDMA_CHUNK_ELEMENTS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+    {
+        gpu.set_chunk_elements(n).expect("HDMA_CHUNK_ELEMENTS");
+    }
+    let img = hdma::io::read_image(path, &hdma::io::ReadOptions::default()).expect("read");
+    let g = img.threshold(0).expect("threshold");
+    eprintln!(
+        "{}: {:?}, {} inside; {}",
+        path.display(),
+        g.dims(),
+        g.count(),
+        gpu.describe()
+    );
+    let mut cpu = CpuBackend;
+    let t = std::time::Instant::now();
+    let (cl, cb) = cpu.medial_axis(&g, Border::Background).expect("cpu");
+    eprintln!("cpu medial_axis: {:?} ({} balls)", t.elapsed(), cb.len());
+    let t = std::time::Instant::now();
+    let f = gpu.upload(&g).expect("upload");
+    eprintln!(
+        "gpu upload: {:?} ({} chunk(s))",
+        t.elapsed(),
+        f.buffer().chunks()
+    );
+    gpu.set_profiling(true);
+    let t = std::time::Instant::now();
+    let (gl, gb) = gpu.medial_axis(&f, Border::Background).expect("gpu");
+    eprintln!(
+        "gpu medial_axis (profiled): {:?} ({} balls)",
+        t.elapsed(),
+        gb.len()
+    );
+    for s in gpu.take_timings() {
+        eprintln!("  {:<14} {:>10.1} ms", s.stage, s.time.as_secs_f64() * 1e3);
+    }
+    gpu.set_profiling(false);
+    let t = std::time::Instant::now();
+    let r = gpu.or_reduce(&f, 2).expect("or");
+    let _ = gpu.download(&r).expect("download");
+    eprintln!("gpu or_reduce 2 + download: {:?}", t.elapsed());
+    let t = std::time::Instant::now();
+    let _ = cpu.or_reduce(&g, 2).expect("or");
+    eprintln!("cpu or_reduce 2: {:?}", t.elapsed());
+    assert!(cb == gb, "RDMA differs");
+    if compare {
+        assert!(
+            cpu.read_dt(&cl).unwrap() == gpu.read_dt(&gl).unwrap(),
+            "DT² differs"
+        );
+        let (cv, cl2) = cpu.read_labels(&cl).unwrap();
+        let (gv, gl2) = gpu.read_labels(&gl).unwrap();
+        assert!(cv == gv && cl2 == gl2, "labels differ");
+    }
+    eprintln!("read back {} bytes in all", gpu.read_back_bytes());
+}
+
+#[test]
+#[ignore]
+fn timings_128() {
+    time_volume(&data_dir().join("volgallery/bunny-128.vol"), true);
+}
+
+#[test]
+#[ignore]
+fn timings_256() {
+    time_volume(&data_dir().join("volgallery/bunny-256.vol"), false);
+}
+
+#[test]
+#[ignore]
+fn large_volume_bunny_512() {
+    time_volume(&data_dir().join("volgallery/bunny-512.vol"), true);
 }

@@ -5,17 +5,23 @@
 //!
 //! # Large volumes
 //!
-//! Every per-voxel buffer is a [`DevBuf`]: one or more device buffers ("chunks") of
-//! `2^k` elements, where `2^k·4` bytes is the largest power of two within the device's
+//! Every per-voxel buffer is a [`DevBuf`]: one or more device buffers ("chunks") of `2^k`
+//! elements, where `2^k·4` bytes is the largest power of two within the device's
 //! `max_storage_buffer_binding_size` and `max_buffer_size` (128 MiB = 2²⁵ voxels on lavapipe).
 //! A kernel binds every chunk of a buffer and picks the chunk of an index in the shader (see
-//! [`crate::gpu::kernels`]). The heaviest kernel (power labeling) binds five per-voxel buffers,
-//! so the largest grid is `floor(max_storage_buffers_per_shader_stage / 5)` chunks
-//! ([`GpuBackend::max_voxels`]), capped by [`crate::volume::MAX_VOXELS`]; on lavapipe with its
-//! own limits that is the crate maximum (2³² − 2 voxels, e.g. 1024³ needs 32 chunks), memory
-//! permitting. A device created with wgpu's default limits (8 storage buffers per stage, 128
-//! MiB bindings) supports one chunk: 2²⁵ voxels (e.g. 320³). Larger grids fail with
-//! [`Error::Dims`] before anything is allocated.
+//! [`crate::gpu::kernels`]). The heaviest kernel (power labeling) binds five per-voxel
+//! buffers, so the largest grid is `floor(max_storage_buffers_per_shader_stage / 5)` chunks
+//! ([`GpuBackend::max_voxels`]), capped by [`crate::volume::MAX_VOXELS`]:
+//!
+//! - lavapipe (32 storage buffers per stage, 128 MiB bindings): 6 chunks = 201 326 592 voxels
+//!   (e.g. 512³ = 4 chunks runs, bit-exact with the CPU; 585³ is the largest cube);
+//! - a device created with wgpu's default limits (8 per stage, 128 MiB): 1 chunk = 2²⁵ voxels
+//!   (e.g. 320³);
+//! - a device with 4 GiB bindings and ≥ 5 storage buffers per stage: the crate maximum.
+//!
+//! A larger grid fails with [`Error::Dims`] (naming the voxels, the bindings needed and the
+//! device's limit) before anything is allocated. Chunked kernels cost about 2× the one-chunk
+//! ones on lavapipe (the chunk switch sits in every access).
 use crate::backend::Backend;
 use crate::cpu::edt::Border;
 use crate::cpu::envelope::{line_count, Scale};
@@ -28,7 +34,13 @@ use crate::gpu::kernels::{dims4, storage_bindings, Kernel, Params, WORKGROUP};
 use crate::volume::{check_dims, dims3, Grid, MAX_VOXELS};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use wgpu::util::DeviceExt;
+
+/// A wgpu error (several indented lines) as one line.
+pub(crate) fn one_line(e: &dyn std::fmt::Display) -> String {
+    let s = e.to_string();
+    let parts: Vec<&str> = s.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    parts.join(" ")
+}
 
 /// A per-voxel device array of `u32`/`i32`, split into chunks of `chunk` elements.
 pub struct DevBuf {
@@ -386,13 +398,14 @@ impl GpuBackend {
         let r = f(self);
         let ve = pollster::block_on(val.pop());
         let oe = pollster::block_on(oom.pop());
+        // A lost device explains any validation error that follows it.
+        ctx.check_faults()?;
         if let Some(e) = ve {
-            return Err(Error::Gpu(format!("validation: {e}")));
+            return Err(Error::Gpu(format!("validation: {}", one_line(&e))));
         }
         if let Some(e) = oe {
-            return Err(Error::Gpu(format!("out of memory: {e}")));
+            return Err(Error::Gpu(format!("out of memory: {}", one_line(&e))));
         }
-        ctx.check_faults()?;
         r
     }
 
@@ -472,11 +485,16 @@ impl GpuBackend {
         }
         let pipe = self.ctx.kernels.get(dev, k, chunks, self.shift)?;
         p.threads = u32::try_from(threads).map_err(|_| internal("too many threads"))?;
-        let ubuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        // Not `create_buffer_init`: it panics when the device is lost.
+        let ubuf = dev.create_buffer(&wgpu::BufferDescriptor {
             label: Some("hdma params"),
-            contents: bytemuck::bytes_of(&p),
-            usage: wgpu::BufferUsages::UNIFORM,
+            size: std::mem::size_of::<Params>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
         });
+        self.ctx
+            .queue
+            .write_buffer(&ubuf, 0, bytemuck::bytes_of(&p));
         let mut entries = vec![wgpu::BindGroupEntry {
             binding: 0,
             resource: ubuf.as_entire_binding(),

@@ -150,13 +150,14 @@ impl GpuContext {
         let f = faults.clone();
         device.set_device_lost_callback(move |reason, msg| {
             if let Ok(mut g) = f.lock() {
-                g.lost = Some(format!("device lost ({reason:?}): {msg}"));
+                g.lost = Some(format!("device lost ({reason:?}): {msg}").replace('\n', " "));
             }
         });
         let f = faults.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             if let Ok(mut g) = f.lock() {
-                g.uncaptured.get_or_insert_with(|| e.to_string());
+                g.uncaptured
+                    .get_or_insert_with(|| crate::gpu::backend::one_line(&e));
             }
         }));
         let kernels = Kernels::new(&device)?;

@@ -484,7 +484,10 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
         cache: None,
     });
     if let Some(e) = pollster::block_on(scope.pop()) {
-        return Err(Error::Gpu(format!("compiling kernel {label}: {e}")));
+        return Err(Error::Gpu(format!(
+            "compiling kernel {label}: {}",
+            crate::gpu::backend::one_line(&e)
+        )));
     }
     Ok(Pipe { pipeline, layout })
 }
