@@ -615,6 +615,9 @@ fn time_volume(path: &Path, compare: bool) {
         t.elapsed(),
         f.buffer().chunks()
     );
+    let t = std::time::Instant::now();
+    let (_, b0) = gpu.medial_axis(&f, Border::Background).expect("gpu");
+    eprintln!("gpu medial_axis: {:?} ({} balls)", t.elapsed(), b0.len());
     gpu.set_profiling(true);
     let t = std::time::Instant::now();
     let (gl, gb) = gpu.medial_axis(&f, Border::Background).expect("gpu");

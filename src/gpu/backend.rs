@@ -910,7 +910,8 @@ impl Backend for GpuBackend {
     fn or_reduce(&mut self, f: &GpuField, factor: usize) -> Result<GpuField> {
         if factor == 0 || factor > crate::volume::MAX_AXIS {
             return Err(Error::Invalid(format!(
-                "reduction factor {factor}: expected at least 1"
+                "reduction factor {factor}: expected 1..={}",
+                crate::volume::MAX_AXIS
             )));
         }
         let cd = reduced_dims(&f.dims, factor);
