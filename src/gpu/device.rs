@@ -67,10 +67,23 @@ impl std::fmt::Debug for GpuContext {
 }
 
 fn backends_name(b: wgpu::Backends) -> String {
-    if b == wgpu::Backends::VULKAN {
-        "Vulkan".to_string()
+    let names = [
+        (wgpu::Backends::VULKAN, "Vulkan"),
+        (wgpu::Backends::GL, "GL"),
+        (wgpu::Backends::METAL, "Metal"),
+        (wgpu::Backends::DX12, "DX12"),
+        (wgpu::Backends::BROWSER_WEBGPU, "WebGPU"),
+        (wgpu::Backends::NOOP, "noop"),
+    ];
+    let v: Vec<&str> = names
+        .iter()
+        .filter(|(f, _)| b.contains(*f))
+        .map(|(_, n)| *n)
+        .collect();
+    if v.is_empty() {
+        "(no backend selected)".to_string()
     } else {
-        format!("{b:?}")
+        v.join("/")
     }
 }
 
