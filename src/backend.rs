@@ -52,6 +52,38 @@ pub trait Backend {
     ) -> Result<(u64, u64)>;
 }
 
+/// Checks that every site lies in a grid of `n` voxels (both backends call this).
+pub fn check_sites(n: usize, sites: &[Site]) -> Result<()> {
+    match sites.iter().find(|s| s.index as usize >= n) {
+        Some(s) => Err(Error::Invalid(format!(
+            "ball centre {} outside a grid of {n} voxels",
+            s.index
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Checks a resampling scale (both backends call this).
+pub fn check_scale(sc: Scale) -> Result<()> {
+    if sc.qs < 1 || sc.ps < 1 {
+        return Err(Error::Invalid(format!(
+            "scale {sc:?}: qs and ps must be positive"
+        )));
+    }
+    Ok(())
+}
+
+/// Checks a reduction factor (both backends call this).
+pub fn check_factor(factor: usize) -> Result<()> {
+    if factor == 0 || factor > crate::volume::MAX_AXIS {
+        return Err(Error::Invalid(format!(
+            "reduction factor {factor}: expected 1..={}",
+            crate::volume::MAX_AXIS
+        )));
+    }
+    Ok(())
+}
+
 /// The CPU twins, multi-threaded with rayon.
 #[derive(Default)]
 pub struct CpuBackend;
@@ -117,10 +149,12 @@ impl Backend for CpuBackend {
             .collect()
     }
     fn or_reduce(&mut self, f: &Grid, factor: usize) -> Result<Grid> {
+        check_factor(factor)?;
         or_reduce(f, factor)
     }
     fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Grid> {
         let mut g = Grid::new(dims)?;
+        check_sites(g.len(), sites)?;
         let d3 = g.dims3();
         let val = reverse_values(d3, d3, dims.len(), Scale::UNIT, sites);
         inside(&val, g.data_mut());
@@ -133,7 +167,17 @@ impl Backend for CpuBackend {
         sc: Scale,
         sites: &[Site],
     ) -> Result<(u64, u64)> {
-        let val = reverse_values(dims3(site_dims), object.dims3(), object.d(), sc, sites);
+        check_scale(sc)?;
+        let n = crate::volume::check_dims(site_dims)?;
+        check_sites(n, sites)?;
+        let (ds, dq, d) = (dims3(site_dims), object.dims3(), object.d());
+        if site_dims.len() != d {
+            return Err(Error::Invalid(format!(
+                "site lattice {site_dims:?} does not match the {d}-D object {:?}",
+                object.dims()
+            )));
+        }
+        let val = reverse_values(ds, dq, d, sc, sites);
         Ok(hamming(&val, object.data()))
     }
 }

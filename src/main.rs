@@ -217,7 +217,11 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             let field = backend.upload(&grid).context(name.clone())?;
             let dt = backend.edt(&field, *border).context(name)?;
             if common.verbose {
-                eprintln!("hdma: edt of {:?} in {:.3} s", grid.dims(), t.elapsed().as_secs_f64());
+                eprintln!(
+                    "hdma: edt of {:?} in {:.3} s",
+                    grid.dims(),
+                    t.elapsed().as_secs_f64()
+                );
             }
             write_atomic(&output.out, output.force, |w| {
                 let bytes: Vec<u8> = dt.iter().flat_map(|&v| (v as u32).to_le_bytes()).collect();
@@ -282,7 +286,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     eprintln!("hdma: {s}");
                 }
             };
-            let (tree, stats) = build(backend, &grid, &opts, &mut progress).context(name.clone())?;
+            let (tree, stats) =
+                build(backend, &grid, &opts, &mut progress).context(name.clone())?;
             if let Some(out) = out {
                 write_atomic(out, *force, |w| {
                     serde_json::to_writer(&mut *w, &tree).map_err(|e| hdma::Error::Format {
@@ -292,7 +297,14 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     w.write_all(b"\n").map_err(|e| hdma::Error::io(out, e))
                 })?;
             }
-            print_summary(&name, &grid, &tree, &stats, &backend.describe(), out.as_deref());
+            print_summary(
+                &name,
+                &grid,
+                &tree,
+                &stats,
+                &backend.describe(),
+                out.as_deref(),
+            );
             Ok(0)
         }
         Command::Verify { .. } => unreachable!("handled before the backend is chosen"),
@@ -314,7 +326,10 @@ fn print_summary(
         tree.algorithm,
         tree.factor
     );
-    println!("{:>5} {:>6} {:>16} {:>9} {:>9}", "level", "scale", "grid", "spheres", "error %");
+    println!(
+        "{:>5} {:>6} {:>16} {:>9} {:>9}",
+        "level", "scale", "grid", "spheres", "error %"
+    );
     for (i, l) in tree.levels.iter().enumerate() {
         println!(
             "{:>5} {:>6} {:>16} {:>9} {:>9.3}",
@@ -357,7 +372,11 @@ fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
             l.error_percent,
             l.claimed_error_percent,
             l.not_nested,
-            if l.worst_nesting.is_finite() { l.worst_nesting } else { 0.0 }
+            if l.worst_nesting.is_finite() {
+                l.worst_nesting
+            } else {
+                0.0
+            }
         );
     }
     for p in &rep.problems {

@@ -65,42 +65,99 @@ pub fn read_tree(path: &Path) -> Result<SphereTree> {
     Ok(tree)
 }
 
-/// Marks, in a grid of extents `dims`, every voxel centre inside one of the closed spheres.
-fn rasterize(dims: &[usize], spheres: &[(Vec<f64>, f64)]) -> Vec<u8> {
+/// A sphere as the verifier rasterizes it.
+enum Ball<'a> {
+    /// Closed real sphere (with the tolerance [`TOL`]).
+    Real(&'a [f64], f64),
+    /// Open discrete ball `|q − c|² < r2` (exact integers).
+    Lattice([i64; 3], i64),
+}
+
+impl Ball<'_> {
+    /// The x-interval of row (y, z) inside the ball, if any.
+    fn row(&self, d: usize, y: i64, z: i64) -> Option<(f64, f64)> {
+        match *self {
+            Ball::Real(c, r) => {
+                let rr = r * (1.0 + TOL) + TOL;
+                let cy = if d > 1 { c[1] } else { 0.0 };
+                let cz = if d > 2 { c[2] } else { 0.0 };
+                let rem = rr * rr - (y as f64 - cy).powi(2) - (z as f64 - cz).powi(2);
+                (rem >= 0.0).then(|| (c[0] - rem.sqrt(), c[0] + rem.sqrt()))
+            }
+            Ball::Lattice(c, r2) => {
+                let rem = r2 - (y - c[1]).pow(2) - (z - c[2]).pow(2);
+                if rem <= 0 {
+                    return None;
+                }
+                // largest a with a² < rem
+                let mut a = ((rem - 1) as f64).sqrt() as i64;
+                while a * a >= rem {
+                    a -= 1;
+                }
+                while (a + 1) * (a + 1) < rem {
+                    a += 1;
+                }
+                Some(((c[0] - a) as f64, (c[0] + a) as f64))
+            }
+        }
+    }
+    /// Rows (y range) the ball may cross in plane z, as a conservative f64 range.
+    fn y_range(&self, d: usize, z: i64) -> Option<(f64, f64)> {
+        match *self {
+            Ball::Real(c, r) => {
+                let rr = r * (1.0 + TOL) + TOL;
+                let cz = if d > 2 { c[2] } else { 0.0 };
+                let rem = rr * rr - (z as f64 - cz).powi(2);
+                let cy = if d > 1 { c[1] } else { 0.0 };
+                (rem >= 0.0).then(|| (cy - rem.sqrt() - 1.0, cy + rem.sqrt() + 1.0))
+            }
+            Ball::Lattice(c, r2) => {
+                let rem = r2 - (z - c[2]).pow(2);
+                let ry = (rem.max(0) as f64).sqrt() + 1.0;
+                (rem > 0).then(|| (c[1] as f64 - ry, c[1] as f64 + ry))
+            }
+        }
+    }
+}
+
+/// Marks, in a grid of extents `dims`, every voxel centre inside one of the balls. Each ball
+/// adds one x-interval per grid row it crosses; a row's intervals are merged and filled once,
+/// so the cost grows with the balls' cross-sections, not their volumes.
+fn rasterize(dims: &[usize], balls: &[Ball]) -> Vec<u8> {
     let d3 = crate::volume::dims3(dims);
     let d = dims.len();
     let plane = d3[0] * d3[1];
     let mut out = vec![0u8; plane * d3[2]];
     out.par_chunks_mut(plane).enumerate().for_each(|(z, slab)| {
-        for (c, r) in spheres {
-            let cz = if d > 2 { c[2] } else { 0.0 };
-            let rr = r * (1.0 + TOL) + TOL;
-            let dz = z as f64 - cz;
-            let rem = rr * rr - dz * dz;
-            if rem < 0.0 {
+        let mut rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); d3[1]];
+        for b in balls {
+            let Some((ya, yb)) = b.y_range(d, z as i64) else {
                 continue;
-            }
-            let cy = if d > 1 { c[1] } else { 0.0 };
-            let ry = rem.sqrt();
-            let y0 = (cy - ry).ceil().max(0.0) as usize;
-            let y1 = ((cy + ry).floor()).min(d3[1] as f64 - 1.0);
+            };
+            let y0 = ya.ceil().max(0.0) as usize;
+            let y1 = yb.floor().min(d3[1] as f64 - 1.0);
             if y1 < 0.0 {
                 continue;
             }
-            for y in y0..=(y1 as usize) {
-                let dy = y as f64 - cy;
-                let rem2 = rem - dy * dy;
-                if rem2 < 0.0 {
-                    continue;
+            for (y, row) in rows.iter_mut().enumerate().take(y1 as usize + 1).skip(y0) {
+                if let Some((xa, xb)) = b.row(d, y as i64, z as i64) {
+                    let x0 = xa.ceil().max(0.0);
+                    let x1 = xb.floor().min(d3[0] as f64 - 1.0);
+                    if x1 >= x0 {
+                        row.push((x0 as usize, x1 as usize));
+                    }
                 }
-                let rx = rem2.sqrt();
-                let x0 = (c[0] - rx).ceil().max(0.0) as usize;
-                let x1 = (c[0] + rx).floor().min(d3[0] as f64 - 1.0);
-                if x1 < 0.0 {
-                    continue;
-                }
-                for x in x0..=(x1 as usize) {
-                    slab[x + d3[0] * y] = 1;
+            }
+        }
+        for (y, row) in rows.iter_mut().enumerate() {
+            row.sort_unstable();
+            let line = &mut slab[d3[0] * y..d3[0] * (y + 1)];
+            let mut filled = 0usize; // everything below is done
+            for &(a, b) in row.iter() {
+                let a = a.max(filled);
+                if a <= b {
+                    line[a..=b].iter_mut().for_each(|v| *v = 1);
+                    filled = b + 1;
                 }
             }
         }
@@ -144,38 +201,19 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     // The leaves are open discrete balls: their cover is the reconstruction itself.
     let mut leaf_cover = None;
     if leaves_exact {
-        let mut rec = vec![0u8; grid.len()];
-        let d3 = grid.dims3();
+        let mut balls = Vec::with_capacity(leaves.spheres.len());
         for s in &leaves.spheres {
             if s.grid.len() != d || s.grid.iter().zip(&s.center).any(|(&g, &c)| g as f64 != c) {
                 problems.push("leaf sphere: grid and centre disagree".into());
                 leaves_exact = false;
                 break;
             }
-            let r = (s.r2 as f64).sqrt().ceil() as i64;
             let c: Vec<i64> = (0..3)
                 .map(|a| if a < d { s.grid[a] as i64 } else { 0 })
                 .collect();
-            let lo = |a: usize| if a < d { (c[a] - r).max(0) } else { 0 };
-            let hi = |a: usize| {
-                if a < d {
-                    (c[a] + r).min(d3[a] as i64 - 1)
-                } else {
-                    0
-                }
-            };
-            for z in lo(2)..=hi(2) {
-                for y in lo(1)..=hi(1) {
-                    for x in lo(0)..=hi(0) {
-                        let q = [x, y, z];
-                        let d2: i64 = (0..3).map(|a| (q[a] - c[a]).pow(2)).sum();
-                        if d2 < s.r2 {
-                            rec[x as usize + d3[0] * (y as usize + d3[1] * z as usize)] = 1;
-                        }
-                    }
-                }
-            }
+            balls.push(Ball::Lattice([c[0], c[1], c[2]], s.r2));
         }
+        let rec = rasterize(grid.dims(), &balls);
         leaves_exact = leaves_exact && rec == grid.data();
         leaf_cover = Some(rec);
     }
@@ -193,7 +231,7 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
                 problems.push(format!("level {li} sphere {si}: bad centre or radius"));
                 continue;
             }
-            spheres.push((s.center.clone(), s.radius));
+            spheres.push(Ball::Real(&s.center, s.radius));
             match (li, s.parent) {
                 (0, None) => {}
                 (0, Some(_)) => problems.push(format!("level 0 sphere {si} has a parent")),

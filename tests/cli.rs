@@ -11,7 +11,9 @@ fn hdma(args: &[&str]) -> Output {
 }
 
 fn data(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(rel)
 }
 
 fn vol_bytes(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
@@ -43,7 +45,11 @@ fn assert_bad(name: &str, bytes: &[u8], phrase: &str) {
     ]);
     let err = stderr(&o);
     assert!(!o.status.success(), "{name}: should fail");
-    assert_eq!(err.trim().lines().count(), 1, "{name}: one line, got {err:?}");
+    assert_eq!(
+        err.trim().lines().count(),
+        1,
+        "{name}: one line, got {err:?}"
+    );
     assert!(err.contains(name), "{name}: error names the file: {err:?}");
     assert!(
         err.to_lowercase().contains(&phrase.to_lowercase()),
@@ -56,15 +62,39 @@ fn assert_bad(name: &str, bytes: &[u8], phrase: &str) {
 
 #[test]
 fn malformed_inputs_give_one_line_errors() {
-    assert_bad("truncated.vol", &vol_bytes(4, 4, 4, 2, &[1u8; 10]), "expected 64 bytes");
-    assert_bad("badheader.vol", b"X: four\nY: 4\nZ: 4\nVersion: 2\n.\n", "X");
+    assert_bad(
+        "truncated.vol",
+        &vol_bytes(4, 4, 4, 2, &[1u8; 10]),
+        "expected 64 bytes",
+    );
+    assert_bad(
+        "badheader.vol",
+        b"X: four\nY: 4\nZ: 4\nVersion: 2\n.\n",
+        "X",
+    );
     assert_bad("noheader.vol", b"hello", "header");
     assert_bad("wrongsize.vol", &vol_bytes(4, 4, 4, 2, &[1u8; 100]), "64");
     assert_bad("huge.vol", &vol_bytes(4000, 4000, 4000, 2, &[1u8; 10]), "");
-    assert_bad("overflow.vol", &vol_bytes(usize::MAX / 2, 4, 4, 2, &[1u8; 10]), "");
-    assert_bad("empty.vol", &vol_bytes(4, 4, 4, 2, &[0u8; 64]), "empty object");
-    assert_bad("version9.vol", &vol_bytes(4, 4, 4, 9, &[0u8; 64]), "version");
-    assert_bad("corrupt.vol", &vol_bytes(4, 4, 4, 3, &[0x78, 0x9c, 1, 2, 3, 4]), "zlib");
+    assert_bad(
+        "overflow.vol",
+        &vol_bytes(usize::MAX / 2, 4, 4, 2, &[1u8; 10]),
+        "",
+    );
+    assert_bad(
+        "empty.vol",
+        &vol_bytes(4, 4, 4, 2, &[0u8; 64]),
+        "empty object",
+    );
+    assert_bad(
+        "version9.vol",
+        &vol_bytes(4, 4, 4, 9, &[0u8; 64]),
+        "version",
+    );
+    assert_bad(
+        "corrupt.vol",
+        &vol_bytes(4, 4, 4, 3, &[0x78, 0x9c, 1, 2, 3, 4]),
+        "zlib",
+    );
 }
 
 #[test]
@@ -73,13 +103,37 @@ fn full_object_in_ignore_mode_is_an_error_and_fine_in_background_mode() {
     let input = dir.path().join("full.vol");
     std::fs::write(&input, vol_bytes(4, 4, 4, 2, &[255u8; 64])).unwrap();
     let out = dir.path().join("dt.u32");
-    let o = hdma(&["edt", input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--border", "ignore", "--backend", "cpu"]);
+    let o = hdma(&[
+        "edt",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--border",
+        "ignore",
+        "--backend",
+        "cpu",
+    ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("border mode 'ignore'"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("border mode 'ignore'"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!out.exists());
-    let o = hdma(&["edt", input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "cpu"]);
+    let o = hdma(&[
+        "edt",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let dt: Vec<u32> = std::fs::read(&out).unwrap().chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
+    let dt: Vec<u32> = std::fs::read(&out)
+        .unwrap()
+        .chunks(4)
+        .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
     // Outside the grid is background: the DT² of a 4³ full cube is the squared distance to
     // the nearest face beyond the grid.
     assert_eq!(dt[0], 1);
@@ -91,20 +145,48 @@ fn outputs_are_never_overwritten_silently() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("balls.txt");
     std::fs::write(&out, "mine").unwrap();
-    let o = hdma(&["rdma", "--shape", "ball:12", "--out", out.to_str().unwrap(), "--backend", "cpu"]);
+    let o = hdma(&[
+        "rdma",
+        "--shape",
+        "ball:12",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "mine");
-    let o = hdma(&["rdma", "--shape", "ball:12", "--out", out.to_str().unwrap(), "--force", "--backend", "cpu"]);
+    let o = hdma(&[
+        "rdma",
+        "--shape",
+        "ball:12",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+        "--backend",
+        "cpu",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read_to_string(&out).unwrap().lines().count() > 0);
     // Output equal to the input.
     let vol = dir.path().join("in.vol");
     std::fs::write(&vol, vol_bytes(4, 4, 4, 2, &[255u8; 64])).unwrap();
-    let o = hdma(&["edt", vol.to_str().unwrap(), "--out", vol.to_str().unwrap(), "--force", "--backend", "cpu"]);
+    let o = hdma(&[
+        "edt",
+        vol.to_str().unwrap(),
+        "--out",
+        vol.to_str().unwrap(),
+        "--force",
+        "--backend",
+        "cpu",
+    ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("overwrite the input"), "{}", stderr(&o));
-    assert_eq!(std::fs::read(&vol).unwrap(), vol_bytes(4, 4, 4, 2, &[255u8; 64]));
+    assert_eq!(
+        std::fs::read(&vol).unwrap(),
+        vol_bytes(4, 4, 4, 2, &[255u8; 64])
+    );
 }
 
 #[test]
@@ -117,7 +199,17 @@ fn default_job_builds_a_tree_and_build_then_verify_agree() {
     let out = dir.path().join("t.json");
     let input = data("dgtal/cat10.vol");
     for alg in ["reversible", "extended"] {
-        let o = hdma(&["build", input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--force", "--algorithm", alg, "--backend", "cpu"]);
+        let o = hdma(&[
+            "build",
+            input.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--force",
+            "--algorithm",
+            alg,
+            "--backend",
+            "cpu",
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
         let o = hdma(&["verify", out.to_str().unwrap(), input.to_str().unwrap()]);
         let s = String::from_utf8_lossy(&o.stdout);
@@ -134,9 +226,18 @@ fn default_job_builds_a_tree_and_build_then_verify_agree() {
 fn verify_catches_a_tampered_tree() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("t.json");
-    let o = hdma(&["build", "--shape", "torus:32", "--out", out.to_str().unwrap(), "--backend", "cpu"]);
+    let o = hdma(&[
+        "build",
+        "--shape",
+        "torus:32",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let mut tree: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let mut tree: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     // Shrink one sphere of a middle level: nesting (G2) must fail.
     let levels = tree["levels"].as_array_mut().unwrap();
     let mid = levels.len() / 2;

@@ -1,5 +1,5 @@
 //! The 1-D lower envelope of parabolas shared by every separable pass (EDT, power labeling,
-//! reverse EDT, error resampling). `shaders/common.wgsl` holds the same routine, line for line.
+//! reverse EDT, error resampling). `shaders/envelope.wgsl` (prepended to the line kernels with `shaders/params.wgsl`) holds the same routine, line for line.
 //!
 //! Along one line, site `j` (0 ≤ j < n_in, value `g[j]`, [`INF`] = no site) sits at position
 //! `P_j = ps·j + po`; query `k` (0 ≤ k < n_out) sits at `X_k = qs·k`. The envelope gives
@@ -136,7 +136,7 @@ pub fn line_count(d: [usize; 3], axis: usize) -> usize {
 }
 
 /// Line number `l` along `axis` in a grid of extents `d` (lines numbered over the other axes,
-/// lower axis fastest), as `shaders/common.wgsl::line_of`.
+/// lower axis fastest), as `line_of` in `shaders/params.wgsl`.
 pub fn line_of(d: [usize; 3], axis: usize, l: usize) -> Line {
     match axis {
         0 => Line {

@@ -738,12 +738,7 @@ impl GpuBackend {
 
     /// Scatters `sites` (validated) onto a fresh INF grid of `n` voxels.
     fn record_scatter(&mut self, rec: &mut Recorder, n: usize, sites: &[Site]) -> Result<DevBuf> {
-        if let Some(s) = sites.iter().find(|s| s.index as usize >= n) {
-            return Err(Error::Invalid(format!(
-                "ball centre {} outside a grid of {n} voxels",
-                s.index
-            )));
-        }
+        crate::backend::check_sites(n, sites)?;
         let dst = self.alloc(n, "hdma reverse");
         let fill = Params {
             count: i32::MAX as u32,
@@ -908,12 +903,7 @@ impl Backend for GpuBackend {
     }
 
     fn or_reduce(&mut self, f: &GpuField, factor: usize) -> Result<GpuField> {
-        if factor == 0 || factor > crate::volume::MAX_AXIS {
-            return Err(Error::Invalid(format!(
-                "reduction factor {factor}: expected 1..={}",
-                crate::volume::MAX_AXIS
-            )));
-        }
+        crate::backend::check_factor(factor)?;
         let cd = reduced_dims(&f.dims, factor);
         let n = check_dims(&cd)?;
         self.scoped(|s| {
@@ -972,11 +962,7 @@ impl Backend for GpuBackend {
     ) -> Result<(u64, u64)> {
         let ns = check_dims(site_dims)?;
         self.check_voxels(site_dims, ns)?;
-        if sc.qs < 1 || sc.ps < 1 {
-            return Err(Error::Invalid(format!(
-                "scale {sc:?}: qs and ps must be positive"
-            )));
-        }
+        crate::backend::check_scale(sc)?;
         let d = object.dims.len();
         let ds = dims3(site_dims);
         let dq = dims3(&object.dims);
