@@ -119,7 +119,28 @@ enum Command {
     },
 }
 
+/// The Vulkan loader complains on every start when the runtime dir of a headless session is
+/// missing; give it a private one.
+fn quiet_vulkan_loader() {
+    let ok = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(|d| Path::new(&d).is_dir())
+        .unwrap_or(false);
+    if !ok {
+        let user = std::env::var("USER").unwrap_or_else(|_| "user".into());
+        let dir = std::env::temp_dir().join(format!("hdma-runtime-{user}"));
+        if std::fs::create_dir_all(&dir).is_ok() {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+            }
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
+
 fn main() {
+    quiet_vulkan_loader();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => std::process::exit(code),
