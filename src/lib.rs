@@ -1,6 +1,7 @@
 //! hdma: sphere-trees of voxel objects from a Hierarchical Discrete Medial Axis
 //! (Broutta, Coeurjolly, Sivignon), on the GPU through wgpu/Vulkan, with a bit-exact CPU twin.
 pub mod backend;
+pub mod batch;
 pub mod cpu;
 pub mod error;
 pub mod gpu;

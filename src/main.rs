@@ -110,6 +110,33 @@ enum Command {
         #[arg(long)]
         dag: bool,
     },
+    /// Build the trees of many inputs with one device: resumable, shardable (see the README).
+    Batch {
+        /// Volume files, folders (searched recursively), manifests (one input per line) and
+        /// built-in shapes written shape:NAME[:SIZE[:SEED]].
+        #[arg(required = true)]
+        inputs: Vec<String>,
+        /// Folder for the trees (NAME.json) and the summary (JSON lines).
+        #[arg(long)]
+        out_dir: PathBuf,
+        #[arg(long, default_value = "extended")]
+        algorithm: Algorithm,
+        #[arg(long, default_value_t = 2)]
+        factor: usize,
+        #[arg(long, default_value = "background")]
+        border: Border,
+        #[arg(long, default_value_t = 0)]
+        threshold: u64,
+        /// Process only shard I of N of the sorted input list (e.g. 3/16 for a Slurm array task).
+        #[arg(long)]
+        shard: Option<String>,
+        /// Rebuild items whose output already exists.
+        #[arg(long)]
+        force: bool,
+        /// Inputs read ahead of the device.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+    },
     /// Check a sphere-tree against its input: coverage (G1), nesting (G2), exact leaves (G3).
     Verify {
         /// The tree JSON written by `hdma build`.
@@ -327,6 +354,95 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 out.as_deref(),
             );
             Ok(0)
+        }
+        Command::Batch {
+            inputs,
+            out_dir,
+            algorithm,
+            factor,
+            border,
+            threshold,
+            shard,
+            force,
+            jobs,
+        } => {
+            let mut items = hdma::batch::collect_items(inputs)?;
+            let mut summary = "summary.jsonl".to_string();
+            if let Some(s) = shard {
+                let (i, n) = hdma::batch::parse_shard(s)?;
+                items = hdma::batch::shard(items, i, n);
+                summary = format!("summary-{i}-of-{n}.jsonl");
+            }
+            let opts = hdma::batch::BatchOptions {
+                out_dir: out_dir.clone(),
+                build: BuildOptions {
+                    algorithm: *algorithm,
+                    factor: *factor,
+                    border: *border,
+                    dag: false,
+                },
+                threshold: *threshold,
+                read: ReadOptions::default(),
+                force: *force,
+                prefetch: *jobs,
+                summary,
+            };
+            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            let start = Instant::now();
+            let (mut done, mut todo, mut total) = (0usize, 0usize, 0usize);
+            let mut on_event = |e: hdma::batch::Event| match e {
+                hdma::batch::Event::Start { total: t, todo: n } => {
+                    total = t;
+                    todo = n;
+                    eprintln!(
+                        "hdma batch: {t} items, {n} to build, {} already done",
+                        t - n
+                    );
+                }
+                hdma::batch::Event::Done(rep) => {
+                    if rep.status == "skipped" {
+                        return;
+                    }
+                    done += 1;
+                    let el = start.elapsed().as_secs_f64();
+                    let rate = done as f64 / el.max(1e-9);
+                    let eta = (todo.saturating_sub(done)) as f64 / rate.max(1e-9);
+                    let what = match &rep.error {
+                        Some(e) => e.clone(),
+                        None => format!("{} levels", rep.spheres_per_level.len()),
+                    };
+                    if tty {
+                        eprint!(
+                            "\r\x1b[2K[{done}/{todo}] {rate:.2} items/s, ETA {eta:.0} s: {} {what}",
+                            rep.input
+                        );
+                        if done == todo {
+                            eprintln!();
+                        }
+                    } else {
+                        eprintln!(
+                            "hdma batch: [{done}/{todo}] {} {} {what}",
+                            rep.input, rep.status
+                        );
+                    }
+                }
+            };
+            eprintln!("hdma batch: device {}", backend.describe());
+            let reports = hdma::batch::run_batch(backend, &items, &opts, &mut on_event)?;
+            let failed: Vec<_> = reports.iter().filter(|r| r.status == "failed").collect();
+            let built = reports.iter().filter(|r| r.status == "built").count();
+            println!(
+                "{} items: {built} built, {} skipped, {} failed in {:.2} s (of {total}); summary in {}",
+                reports.len(),
+                reports.iter().filter(|r| r.status == "skipped").count(),
+                failed.len(),
+                start.elapsed().as_secs_f64(),
+                out_dir.join(&opts.summary).display()
+            );
+            for f in &failed {
+                println!("failed: {}: {}", f.input, f.error.as_deref().unwrap_or(""));
+            }
+            Ok(if failed.is_empty() { 0 } else { 1 })
         }
         Command::Verify { .. } => unreachable!("handled before the backend is chosen"),
     }
