@@ -144,6 +144,46 @@ enum Command {
         #[command(flatten)]
         input: Input,
     },
+    /// Time the whole extended build and each stage on the gpu and cpu backends side by side
+    /// (--backend auto, the default, benches both; gpu or cpu restricts), with device set-up,
+    /// voxels per second and peak host memory; progress on stderr.
+    Bench {
+        /// Input volumes (.vol, .longvol, .pgm3d, .pgm).
+        inputs: Vec<PathBuf>,
+        /// Built-in shapes to bench as well (repeatable), e.g. --shape ball:128.
+        #[arg(long = "shape")]
+        shapes: Vec<String>,
+        /// Measured runs per input and backend (median and min–max are reported).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Unmeasured builds before the runs.
+        #[arg(long, default_value_t = 1)]
+        warmup: usize,
+        /// Print the results as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Also measure the memory bandwidth and report the EDT floor (24 bytes per voxel).
+        #[arg(long)]
+        bandwidth: bool,
+        /// Size of each buffer of the bandwidth test, in MiB.
+        #[arg(long, default_value_t = hdma::bench::DEFAULT_BANDWIDTH_MIB)]
+        bandwidth_mib: usize,
+        /// Pyramid factor (≥ 2).
+        #[arg(long, default_value_t = 2)]
+        factor: usize,
+        #[arg(long, default_value = "background")]
+        border: Border,
+        /// Foreground = voxel value > threshold.
+        #[arg(long, default_value_t = 0)]
+        threshold: u64,
+        /// Run every backend in this process instead of one child process per input and
+        /// backend (peak memory then covers both backends unless the per-build reset works).
+        #[arg(long)]
+        in_process: bool,
+        /// Internal: measure one input on one backend and print its JSON.
+        #[arg(long, hide = true)]
+        child: bool,
+    },
 }
 
 /// The Vulkan loader complains on every start when the runtime dir of a headless session is
@@ -196,6 +236,9 @@ fn run(cli: Cli) -> Result<i32> {
     });
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
+    }
+    if let Command::Bench { .. } = &command {
+        return bench_cmd(&command, cli.common.backend);
     }
     let common = cli.common;
     match common.backend {
@@ -328,7 +371,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 border: *border,
                 dag: *dag,
             };
-            let verbose = common.verbose;
+            // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
+            let verbose = common.verbose
+                || (grid.len() >= 1 << 24 && std::io::IsTerminal::is_terminal(&std::io::stderr()));
             let mut progress = |s: &str| {
                 if verbose {
                     eprintln!("hdma: {s}");
@@ -444,7 +489,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             Ok(if failed.is_empty() { 0 } else { 1 })
         }
-        Command::Verify { .. } => unreachable!("handled before the backend is chosen"),
+        Command::Verify { .. } | Command::Bench { .. } => {
+            unreachable!("handled before the backend is chosen")
+        }
     }
 }
 
@@ -527,4 +574,80 @@ fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
     }
     println!("G3 exact leaves: {}", yn(rep.leaves_exact));
     Ok(if rep.ok() { 0 } else { 1 })
+}
+
+fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
+    use hdma::bench::{self, Config, InputSpec, Mode, Which};
+    let Command::Bench {
+        inputs,
+        shapes,
+        runs,
+        warmup,
+        json,
+        bandwidth,
+        bandwidth_mib,
+        factor,
+        border,
+        threshold,
+        in_process,
+        child,
+    } = command
+    else {
+        bail!("internal: not the bench command");
+    };
+    let cfg = Config {
+        runs: *runs,
+        warmup: *warmup,
+        factor: *factor,
+        border: *border,
+        threshold: *threshold,
+    };
+    let mut specs: Vec<InputSpec> = inputs.iter().cloned().map(InputSpec::File).collect();
+    specs.extend(shapes.iter().cloned().map(InputSpec::Shape));
+    if specs.is_empty() && !bandwidth {
+        specs.push(InputSpec::Shape(DEFAULT_SHAPE.to_string()));
+    }
+    let mut progress = |s: &str| eprintln!("hdma bench: {s}");
+    if *child {
+        let which = match choice {
+            BackendChoice::Gpu => Which::Gpu,
+            BackendChoice::Cpu => Which::Cpu,
+            BackendChoice::Auto => bail!("bench --child needs --backend gpu or cpu"),
+        };
+        let [spec] = specs.as_slice() else {
+            bail!("bench --child takes exactly one input");
+        };
+        let out = bench::bench_one(spec, which, &cfg, &mut progress).context(spec.name())?;
+        println!("{}", serde_json::to_string(&out)?);
+        return Ok(0);
+    }
+    let backends = match choice {
+        BackendChoice::Auto => vec![Which::Gpu, Which::Cpu],
+        BackendChoice::Gpu => vec![Which::Gpu],
+        BackendChoice::Cpu => vec![Which::Cpu],
+    };
+    let mode = if *in_process {
+        Mode::InProcess
+    } else {
+        Mode::Children(std::env::current_exe().context("locating the hdma executable")?)
+    };
+    let report = bench::bench(
+        &specs,
+        &backends,
+        &cfg,
+        &mode,
+        bandwidth.then_some(*bandwidth_mib),
+        &mut progress,
+    )?;
+    if *json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", bench::render(&report));
+    }
+    // Exit 1 when an input could not be measured on any backend.
+    Ok(if report.inputs.iter().any(|i| i.results.is_empty()) {
+        1
+    } else {
+        0
+    })
 }
