@@ -35,8 +35,9 @@ fn separator(sc: Scale, i: i32, gi: i32, u: i32, gu: i32) -> i32 {
     return ceil_div(num, den);
 }
 
-fn envelope_line(sc: Scale, n_in: u32, n_out: u32) {
-    // Phase 1: the stack of sites that own a part of the line, from left to right.
+// Phase 1 alone: the stack of sites that own a part of the line, from left to right; returns
+// its length (at most the number of sites). As envelope.rs::envelope_stack.
+fn envelope_stack(sc: Scale, n_in: u32, n_out: u32) -> u32 {
     var nq: u32 = 0u;
     for (var j: u32 = 0u; j < n_in; j = j + 1u) {
         let gj = site_g(j);
@@ -70,6 +71,59 @@ fn envelope_line(sc: Scale, n_in: u32, n_out: u32) {
             }
         }
     }
+    return nq;
+}
+
+// The queries k of [a, b] with power(sc, k, s, gs) < 0 as (lo, hi), lo > hi when none: one
+// interval around the integer minimum of the convex parabola; the float estimate of its ends is
+// corrected by exact integer tests. As envelope.rs::inside_interval.
+fn inside_interval(sc: Scale, a: i32, b: i32, s: i32, gs: i32) -> vec2<i32> {
+    if (gs >= 0) {
+        return vec2<i32>(1, 0);
+    }
+    let p = sc.ps * s + sc.po;
+    var km = clamp(p / sc.qs, a, b);
+    if (km < b && power(sc, km + 1, s, gs) < power(sc, km, s, gs)) {
+        km = km + 1;
+    }
+    if (power(sc, km, s, gs) >= 0) {
+        return vec2<i32>(1, 0);
+    }
+    let r = sqrt(f32(-gs));
+    var hi = i32(floor((f32(p) + r) / f32(sc.qs)));
+    hi = clamp(hi, km, b);
+    loop {
+        if (!(hi < b && power(sc, hi + 1, s, gs) < 0)) {
+            break;
+        }
+        hi = hi + 1;
+    }
+    loop {
+        if (power(sc, hi, s, gs) < 0) {
+            break;
+        }
+        hi = hi - 1;
+    }
+    var lo = i32(ceil((f32(p) - r) / f32(sc.qs)));
+    lo = clamp(lo, a, km);
+    loop {
+        if (!(lo > a && power(sc, lo - 1, s, gs) < 0)) {
+            break;
+        }
+        lo = lo - 1;
+    }
+    loop {
+        if (power(sc, lo, s, gs) < 0) {
+            break;
+        }
+        lo = lo + 1;
+    }
+    return vec2<i32>(lo, hi);
+}
+
+fn envelope_line(sc: Scale, n_in: u32, n_out: u32) {
+    // Phase 1: the stack of sites that own a part of the line, from left to right.
+    let nq = envelope_stack(sc, n_in, n_out);
     // Phase 2: from right to left, each query takes the site whose region holds it.
     if (nq == 0u) {
         for (var k: u32 = 0u; k < n_out; k = k + 1u) {

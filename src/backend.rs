@@ -6,7 +6,7 @@ use crate::cpu::envelope::Scale;
 use crate::cpu::or_reduce::or_reduce;
 use crate::cpu::power::power_labels;
 use crate::cpu::rdma::{rdma, Ball};
-use crate::cpu::reverse::{hamming, inside, reverse_values, Site};
+use crate::cpu::reverse::{hamming_counts, inside, reverse_values, Site};
 use crate::error::{Error, Result};
 use crate::volume::{dims3, Grid};
 
@@ -177,7 +177,6 @@ impl Backend for CpuBackend {
                 object.dims()
             )));
         }
-        let val = reverse_values(ds, dq, d, sc, sites);
-        Ok(hamming(&val, object.data()))
+        Ok(hamming_counts(ds, dq, d, sc, sites, object.data()))
     }
 }

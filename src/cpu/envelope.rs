@@ -59,6 +59,50 @@ pub fn separator(sc: Scale, i: i32, gi: i32, u: i32, gu: i32) -> i32 {
     ceil_div(num, den)
 }
 
+/// Phase 1 of the envelope: builds, in `stack`, the sites that own a part of the `n_out`
+/// queries, from left to right, packed `s | t << 16` (site `s` owns the queries from `t` up to
+/// the next entry's `t`, the last one up to `n_out − 1`; the first entry has `t = 0`). Returns
+/// the number of entries (at most the number of sites, so `stack` may hold `min(n_in, n_out)`
+/// entries or more). `shaders/envelope.wgsl::envelope_stack` is the same loop.
+#[inline]
+pub fn envelope_stack(
+    sc: Scale,
+    n_in: usize,
+    n_out: usize,
+    g: &impl Fn(usize) -> i32,
+    stack: &mut [i32],
+) -> usize {
+    let mut nq: usize = 0;
+    for j in 0..n_in {
+        let gj = g(j);
+        if gj == INF {
+            continue;
+        }
+        let ju = j as i32;
+        while nq > 0 {
+            let e = stack[nq - 1];
+            let (s, t) = (e & 0xFFFF, e >> 16);
+            if power(sc, t, ju, gj) <= power(sc, t, s, g(s as usize)) {
+                nq -= 1;
+            } else {
+                break;
+            }
+        }
+        if nq == 0 {
+            stack[0] = ju;
+            nq = 1;
+        } else {
+            let s = stack[nq - 1] & 0xFFFF;
+            let w = separator(sc, s, g(s as usize), ju, gj);
+            if (w as usize) < n_out {
+                stack[nq] = ju | (w << 16);
+                nq += 1;
+            }
+        }
+    }
+    nq
+}
+
 /// Lower envelope along one line. `g(j)` gives site values, `out_v` receives the envelope
 /// value at each query and doubles as the stack; `emit(k, j)` is told the winning site of each
 /// query (`j = -1` when the line has no site) after `out_v[k]` is written.
@@ -71,34 +115,7 @@ pub fn envelope_line(
 ) {
     let n_out = out_v.len();
     // Phase 1: the stack of sites that own a part of the line, from left to right.
-    let mut nq: usize = 0;
-    for j in 0..n_in {
-        let gj = g(j);
-        if gj == INF {
-            continue;
-        }
-        let ju = j as i32;
-        while nq > 0 {
-            let e = out_v[nq - 1];
-            let (s, t) = (e & 0xFFFF, e >> 16);
-            if power(sc, t, ju, gj) <= power(sc, t, s, g(s as usize)) {
-                nq -= 1;
-            } else {
-                break;
-            }
-        }
-        if nq == 0 {
-            out_v[0] = ju;
-            nq = 1;
-        } else {
-            let s = out_v[nq - 1] & 0xFFFF;
-            let w = separator(sc, s, g(s as usize), ju, gj);
-            if (w as usize) < n_out {
-                out_v[nq] = ju | (w << 16);
-                nq += 1;
-            }
-        }
-    }
+    let nq = envelope_stack(sc, n_in, n_out, &g, out_v);
     // Phase 2: from right to left, each query takes the site whose region holds it.
     if nq == 0 {
         for k in 0..n_out {
@@ -117,6 +134,45 @@ pub fn envelope_line(
             q -= 1;
         }
     }
+}
+
+/// The queries `k` of `[a, b]` (`a ≤ b`) with `power(sc, k, s, gs) < 0`, as `(lo, hi)` with
+/// `lo > hi` when there is none. The power is a convex parabola in `k`, so these form one
+/// interval around the integer minimum; a float estimate of its ends is corrected with exact
+/// integer tests (so the result does not depend on the float rounding).
+/// `shaders/envelope.wgsl::inside_interval` is the same code.
+#[inline]
+pub fn inside_interval(sc: Scale, a: i32, b: i32, s: i32, gs: i32) -> (i32, i32) {
+    if gs >= 0 {
+        return (1, 0);
+    }
+    let p = sc.ps * s + sc.po;
+    // Integer minimum of (qs·k − p)² over [a, b].
+    let mut km = (p / sc.qs).clamp(a, b);
+    if km < b && power(sc, km + 1, s, gs) < power(sc, km, s, gs) {
+        km += 1;
+    }
+    if power(sc, km, s, gs) >= 0 {
+        return (1, 0);
+    }
+    let r = ((-gs) as f32).sqrt();
+    let mut hi = (((p as f32) + r) / sc.qs as f32).floor() as i32;
+    hi = hi.clamp(km, b);
+    while hi < b && power(sc, hi + 1, s, gs) < 0 {
+        hi += 1;
+    }
+    while power(sc, hi, s, gs) >= 0 {
+        hi -= 1;
+    }
+    let mut lo = (((p as f32) - r) / sc.qs as f32).ceil() as i32;
+    lo = lo.clamp(a, km);
+    while lo > a && power(sc, lo - 1, s, gs) < 0 {
+        lo -= 1;
+    }
+    while power(sc, lo, s, gs) >= 0 {
+        lo += 1;
+    }
+    (lo, hi)
 }
 
 /// One line of a separable pass over a 3-D (padded) grid: start offset and stride.

@@ -3,7 +3,9 @@
 //! `min_c |X_q − P_c|² − W_c < 0`. Separable, one axis at a time; each pass may move its axis
 //! from the site lattice to the query lattice (`Scale`). CPU twins of
 //! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl` and `shaders/hamming.wgsl`.
-use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF};
+use super::envelope::{
+    envelope_line, envelope_stack, inside_interval, line_count, line_of, Scale, SharedMut, INF,
+};
 use crate::error::{Error, Result};
 use crate::volume::Grid;
 use rayon::prelude::*;
@@ -125,6 +127,120 @@ pub fn hamming(val: &[i32], object: &[u8]) -> (u64, u64) {
             ((inside && o == 0) as u64, (!inside && o != 0) as u64)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// The object's voxels packed 32 to a word along `axis`, word-major: bit `k & 31` of word
+/// `(k >> 5)·lines + l` is voxel `k` of line `l` (lines numbered as [`line_of`]). CPU twin of
+/// `shaders/object_bits.wgsl` (one thread per word there).
+pub fn object_bits(d: [usize; 3], axis: usize, object: &[u8]) -> Vec<u32> {
+    let n = d[axis];
+    let lines = line_count(d, axis);
+    let nw = n.div_ceil(32);
+    let mut bits = vec![0u32; nw * lines];
+    bits.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let (w, l) = (i / lines, i % lines);
+        let line = line_of(d, axis, l);
+        let mut word = 0u32;
+        for b in 0..32 {
+            let k = 32 * w + b;
+            if k >= n {
+                break;
+            }
+            if object[line.base + k * line.stride] != 0 {
+                word |= 1 << b;
+            }
+        }
+        *o = word;
+    });
+    bits
+}
+
+/// Object voxels among the queries `a..=b` (`a ≤ b`) of line `l` of the packed `bits`.
+#[inline]
+pub fn bit_count(bits: &[u32], lines: usize, l: usize, a: usize, b: usize) -> u32 {
+    let mut c = 0;
+    for w in (a >> 5)..=(b >> 5) {
+        let mut word = bits[w * lines + l];
+        if w == a >> 5 {
+            word &= u32::MAX << (a & 31);
+        }
+        if w == b >> 5 {
+            word &= u32::MAX >> (31 - (b & 31));
+        }
+        c += word.count_ones();
+    }
+    c
+}
+
+/// The last reverse pass (along `axis`, input extents `din`, output `dout`) fused with the
+/// Hamming counts: instead of writing `out(k)`, every line counts the queries inside the union
+/// (`out(k) < 0`) that are not object voxels (`extra`) and the object voxels outside it
+/// (`missed`), region by region of its envelope ([`inside_interval`]), with the object's
+/// packed `bits` along `axis` ([`object_bits`]). Equal to [`reverse_pass`] then [`hamming`].
+/// CPU twin of `shaders/hamming_pass.wgsl`.
+pub fn hamming_pass(
+    din: [usize; 3],
+    dout: [usize; 3],
+    axis: usize,
+    sc: Scale,
+    inp: &[i32],
+    bits: &[u32],
+) -> (u64, u64) {
+    let n_in = din[axis];
+    let n_out = dout[axis];
+    let lines = line_count(dout, axis);
+    (0..lines)
+        .into_par_iter()
+        .map_init(
+            || vec![0i32; n_in.max(1)],
+            |stack, l| {
+                let li = line_of(din, axis, l);
+                let g = |j: usize| inp[li.base + j * li.stride];
+                let nq = envelope_stack(sc, n_in, n_out, &g, stack);
+                let all = bit_count(bits, lines, l, 0, n_out - 1);
+                let (mut extra, mut inside_obj) = (0u32, 0u32);
+                let mut hi_q = n_out as i32 - 1;
+                for q in (0..nq).rev() {
+                    let e = stack[q];
+                    let (s, t) = (e & 0xFFFF, e >> 16);
+                    let (lo, hi) = inside_interval(sc, t, hi_q, s, g(s as usize));
+                    if lo <= hi {
+                        let o = bit_count(bits, lines, l, lo as usize, hi as usize);
+                        extra += (hi - lo + 1) as u32 - o;
+                        inside_obj += o;
+                    }
+                    hi_q = t - 1;
+                }
+                (extra as u64, (all - inside_obj) as u64)
+            },
+        )
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// Hamming counts `(extra, missed)` of the resampled union against `object` (extents `dq`):
+/// reverse passes over the first `d − 1` axes, then [`hamming_pass`] along the last.
+pub fn hamming_counts(
+    dsite: [usize; 3],
+    dq: [usize; 3],
+    d: usize,
+    sc: Scale,
+    sites: &[Site],
+    object: &[u8],
+) -> (u64, u64) {
+    let mut cur_dims = dsite;
+    let mut cur = vec![0i32; dsite.iter().product()];
+    ball_scatter(cur.len(), sites, &mut cur);
+    for axis in 0..d - 1 {
+        let mut nd = cur_dims;
+        nd[axis] = dq[axis];
+        let mut next = vec![0i32; nd.iter().product()];
+        reverse_pass(cur_dims, nd, axis, sc, &cur, &mut next);
+        cur = next;
+        cur_dims = nd;
+    }
+    let axis = d - 1;
+    let bits = object_bits(dq, axis, object);
+    hamming_pass(cur_dims, dq, axis, sc, &cur, &bits)
 }
 
 /// Brute-force union of balls, for tests.

@@ -68,6 +68,9 @@ impl DevBuf {
 pub struct GpuField {
     dims: Vec<usize>,
     buf: DevBuf,
+    /// The voxels packed 32 to a word along the last axis (`object_bits.wgsl`), made by the
+    /// first [`Backend::hamming`] against this field and kept for the next ones.
+    bits: std::cell::OnceCell<DevBuf>,
 }
 
 impl GpuField {
@@ -773,23 +776,42 @@ impl GpuBackend {
         Ok(dst)
     }
 
-    /// Reverse passes over axes `0..d` from the site lattice `ds` to the query lattice `dq`.
+    /// A buffer of at least `n` elements: a spare one (taken out of `spare`) or a new one.
+    fn reuse(&self, spare: &mut Vec<DevBuf>, n: usize, label: &str) -> DevBuf {
+        match spare
+            .iter()
+            .position(|b| b.len >= n && b.chunk == self.chunk_elements())
+        {
+            Some(i) => {
+                let mut b = spare.swap_remove(i);
+                b.len = n;
+                b
+            }
+            None => self.alloc(n, label),
+        }
+    }
+
+    /// Reverse passes over `axes` from the lattice `ds` (extents of `cur`) towards the query
+    /// lattice `dq`; returns the values and their extents. Buffers no longer needed go to
+    /// `spare` (they stay alive until the recording is submitted anyway).
+    #[allow(clippy::too_many_arguments)]
     fn record_reverse(
         &mut self,
         rec: &mut Recorder,
         mut cur: DevBuf,
         ds: [usize; 3],
         dq: [usize; 3],
-        d: usize,
+        axes: std::ops::Range<usize>,
         sc: Scale,
-    ) -> Result<DevBuf> {
+        spare: &mut Vec<DevBuf>,
+    ) -> Result<(DevBuf, [usize; 3])> {
         let mut cd = ds;
-        for axis in 0..d {
+        for axis in axes {
             let mut nd = cd;
             nd[axis] = dq[axis];
             let n: usize = nd.iter().product();
             self.check_voxels(&nd, n)?;
-            let next = self.alloc(n, "hdma reverse");
+            let next = self.reuse(spare, n, "hdma reverse");
             let p = Params {
                 din: dims4(cd),
                 dout: dims4(nd),
@@ -807,10 +829,41 @@ impl GpuBackend {
                 &[Bind::Chunked(&cur), Bind::Chunked(&next)],
             )?;
             self.stage(rec, "reverse_pass")?;
-            cur = next;
+            spare.push(std::mem::replace(&mut cur, next));
             cd = nd;
         }
-        Ok(cur)
+        Ok((cur, cd))
+    }
+
+    /// The object's bits along `axis` (`object_bits.wgsl`), recorded on first use.
+    fn record_bits<'a>(
+        &mut self,
+        rec: &mut Recorder,
+        object: &'a GpuField,
+        axis: usize,
+    ) -> Result<&'a DevBuf> {
+        if let Some(b) = object.bits.get() {
+            return Ok(b);
+        }
+        let dq = dims3(&object.dims);
+        let lines = line_count(dq, axis);
+        let words = dq[axis].div_ceil(32) * lines;
+        let bits = self.alloc(words, "hdma object bits");
+        let p = Params {
+            dout: dims4(dq),
+            axis: axis as u32,
+            count: lines as u32,
+            ..Default::default()
+        };
+        self.dispatch(
+            rec,
+            Kernel::ObjectBits,
+            p,
+            words,
+            &[Bind::Chunked(&object.buf), Bind::Chunked(&bits)],
+        )?;
+        self.stage(rec, "object_bits")?;
+        Ok(object.bits.get_or_init(|| bits))
     }
 }
 
@@ -835,6 +888,7 @@ impl Backend for GpuBackend {
             Ok(GpuField {
                 dims: grid.dims().to_vec(),
                 buf,
+                bits: Default::default(),
             })
         })
     }
@@ -924,7 +978,11 @@ impl Backend for GpuBackend {
             )?;
             s.stage(&mut rec, "or_reduce")?;
             s.submit(rec);
-            Ok(GpuField { dims: cd, buf: out })
+            Ok(GpuField {
+                dims: cd,
+                buf: out,
+                bits: Default::default(),
+            })
         })
     }
 
@@ -935,7 +993,9 @@ impl Backend for GpuBackend {
         self.scoped(|s| {
             let mut rec = s.recorder(dims);
             let v = s.record_scatter(&mut rec, n, sites)?;
-            let v = s.record_reverse(&mut rec, v, d3, d3, dims.len(), Scale::UNIT)?;
+            let mut spare = Vec::new();
+            let (v, _) =
+                s.record_reverse(&mut rec, v, d3, d3, 0..dims.len(), Scale::UNIT, &mut spare)?;
             let out = s.alloc(n, "hdma field");
             s.dispatch(
                 &mut rec,
@@ -949,6 +1009,7 @@ impl Backend for GpuBackend {
             Ok(GpuField {
                 dims: dims.to_vec(),
                 buf: out,
+                bits: Default::default(),
             })
         })
     }
@@ -975,21 +1036,35 @@ impl Backend for GpuBackend {
         self.scoped(|s| {
             let mut rec = s.recorder(&object.dims);
             let v = s.record_scatter(&mut rec, ns, sites)?;
-            let v = s.record_reverse(&mut rec, v, ds, dq, d, sc)?;
+            let mut spare = Vec::new();
+            let (v, dv) = s.record_reverse(&mut rec, v, ds, dq, 0..d - 1, sc, &mut spare)?;
+            let axis = d - 1;
+            let bits = s.record_bits(&mut rec, object, axis)?;
+            let stack = s.reuse(&mut spare, v.len, "hdma stack");
             let counts = s.plain(2, "hdma counts")?;
             s.clear(&mut rec, &counts);
+            let p = Params {
+                din: dims4(dv),
+                dout: dims4(dq),
+                axis: axis as u32,
+                qs: sc.qs,
+                ps: sc.ps,
+                po: sc.po,
+                ..Default::default()
+            };
             s.dispatch(
                 &mut rec,
-                Kernel::Hamming,
-                Params::default(),
-                object.buf.len,
+                Kernel::HammingPass,
+                p,
+                line_count(dq, axis),
                 &[
                     Bind::Chunked(&v),
-                    Bind::Chunked(&object.buf),
+                    Bind::Chunked(&stack),
+                    Bind::Chunked(bits),
                     Bind::Plain(&counts),
                 ],
             )?;
-            s.stage(&mut rec, "hamming")?;
+            s.stage(&mut rec, "hamming_pass")?;
             s.submit(rec);
             let c = s.read_words(&counts, 0, 2)?;
             Ok((c[0] as u64, c[1] as u64))

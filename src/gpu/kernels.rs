@@ -218,6 +218,25 @@ pub const KERNELS: &[KernelDef] = &[
             pl("counts", Ty::AtomicU32, true),
         ],
     },
+    KernelDef {
+        file: "object_bits",
+        entry: "main",
+        envelope: false,
+        source: include_str!("../../shaders/object_bits.wgsl"),
+        bindings: &[ch("object", Ty::U32, false), ch("bits", Ty::U32, true)],
+    },
+    KernelDef {
+        file: "hamming_pass",
+        entry: "main",
+        envelope: true,
+        source: include_str!("../../shaders/hamming_pass.wgsl"),
+        bindings: &[
+            ch("src", Ty::I32, false),
+            ch("stack", Ty::I32, true),
+            ch("bits", Ty::U32, false),
+            pl("counts", Ty::AtomicU32, true),
+        ],
+    },
 ];
 
 /// The kernels, in the order of [`KERNELS`].
@@ -236,11 +255,13 @@ pub enum Kernel {
     ReversePass,
     Inside,
     Hamming,
+    ObjectBits,
+    HammingPass,
 }
 
 impl Kernel {
     /// Every kernel.
-    pub const ALL: [Kernel; 12] = [
+    pub const ALL: [Kernel; 14] = [
         Kernel::OrReduce,
         Kernel::EdtFirst,
         Kernel::EdtPass,
@@ -253,6 +274,8 @@ impl Kernel {
         Kernel::ReversePass,
         Kernel::Inside,
         Kernel::Hamming,
+        Kernel::ObjectBits,
+        Kernel::HammingPass,
     ];
     /// Its definition.
     pub fn def(self) -> &'static KernelDef {

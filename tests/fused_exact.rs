@@ -1,0 +1,64 @@
+//! The fused stages of the CPU twin (hamming counts from the envelope regions, RDMA marked in
+//! the last labeling pass) against the unfused reference path, on random cases.
+use hdma::cpu::envelope::Scale;
+use hdma::cpu::reverse::{hamming, hamming_counts, reverse_values, Site};
+use hdma::volume::dims3;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+#[test]
+fn hamming_counts_equal_values_then_count() {
+    let mut rng = StdRng::seed_from_u64(0x4a11);
+    for case in 0..600 {
+        let s = 1 + case % 5;
+        let d = rng.gen_range(1..=3);
+        let dq: Vec<usize> = (0..d)
+            .map(|_| rng.gen_range(1..=if d == 1 { 300 } else { 40 }))
+            .collect();
+        let dsite: Vec<usize> = dq.iter().map(|&n| n.div_ceil(s)).collect();
+        let (q3, s3) = (dims3(&dq), dims3(&dsite));
+        let nsite: usize = dsite.iter().product();
+        let nq: usize = dq.iter().product();
+        let k = rng.gen_range(0..=12);
+        let wmax = (4 * s * s * 60) as i32;
+        let sites: Vec<Site> = (0..k)
+            .map(|_| Site {
+                index: rng.gen_range(0..nsite) as u32,
+                weight: rng.gen_range(1..=wmax),
+            })
+            .collect();
+        let sc = if case % 7 == 0 {
+            Scale::UNIT
+        } else {
+            Scale {
+                qs: 2,
+                ps: 2 * s as i32,
+                po: s as i32 - 1,
+            }
+        };
+        let (s3, sc) = if sc == Scale::UNIT {
+            (q3, sc)
+        } else {
+            (s3, sc)
+        };
+        let sites: Vec<Site> = if sc == Scale::UNIT {
+            sites
+                .into_iter()
+                .map(|t| Site {
+                    index: t.index % nq as u32,
+                    ..t
+                })
+                .collect()
+        } else {
+            sites
+        };
+        let p = rng.gen_range(0.0..1.0);
+        let object: Vec<u8> = (0..nq).map(|_| rng.gen_bool(p) as u8).collect();
+        let val = reverse_values(s3, q3, d, sc, &sites);
+        assert_eq!(
+            hamming_counts(s3, q3, d, sc, &sites, &object),
+            hamming(&val, &object),
+            "case {case}: s {s}, dims {dq:?}, sites {sites:?}"
+        );
+    }
+}
