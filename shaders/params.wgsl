@@ -24,7 +24,8 @@ struct Params {
     threads: u32,
     // A count (sites, points) or a value (fill).
     count: u32,
-    pad0: u32,
+    // Last power pass: also mark the RDMA (power_pass.wgsl).
+    mark: u32,
     pad1: u32,
     pad2: u32,
 }

@@ -1,8 +1,12 @@
 // Power labeling, one separable pass. In the first pass the sites are the voxels with dt > 0,
 // valued -dt and labelled by their linear index; later passes take the previous pass's
 // (val_in, lab_in). One thread per line. Twin of src/cpu/power.rs::power_pass.
+// With P.mark (the last pass) it also marks the RDMA, as rdma_mark fused: every site labelling
+// a voxel of negative power gets its bit in `rdma` (word 0: the number of marked sites; words
+// 1 .. 1 + n/32 + 1: the bits; then up to P.count (index, dt) pairs, appended by the thread
+// that set the bit; the host sorts them). Twin of src/cpu/power.rs::power_pass_marking.
 // Bindings: dt (i32, read), val_in (i32, read), lab_in (u32, read), val_out (i32, write; holds
-// the stack), lab_out (u32, write).
+// the stack), lab_out (u32, write), rdma (atomic u32).
 
 var<private> L: Line;
 
@@ -39,6 +43,22 @@ fn emit(k: u32, s: i32, v: i32) {
         }
     }
     lab_out_st(p, label);
+    if (P.mark != 0u && v < 0 && label != NONE) {
+        let wi = 1u + (label >> 5u);
+        let bit = 1u << (label & 31u);
+        if ((atomicLoad(&rdma[wi]) & bit) == 0u) {
+            let old = atomicOr(&rdma[wi], bit);
+            if ((old & bit) == 0u) {
+                let slot = atomicAdd(&rdma[0], 1u);
+                if (slot < P.count) {
+                    let nw = ((P.din.x * P.din.y * P.din.z) >> 5u) + 1u;
+                    let o = 1u + nw + 2u * slot;
+                    atomicStore(&rdma[o], label);
+                    atomicStore(&rdma[o + 1u], bitcast<u32>(dt_ld(label)));
+                }
+            }
+        }
+    }
 }
 
 @compute @workgroup_size(64)

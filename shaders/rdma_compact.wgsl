@@ -1,7 +1,8 @@
-// RDMA compaction: every marked site is appended as (index, dt) to `list` at a slot taken
-// from `cursor`; the host sorts the list by index, which gives the CPU order.
-// One thread per voxel. Twin of src/cpu/rdma.rs::rdma_compact.
-// Bindings: mark (u32, read), dt (i32, read), list (u32 pairs, write), cursor (atomic u32).
+// RDMA compaction, when the list filled by the last power pass overflowed: every marked site
+// (bit i of words 1.. of `rdma`, see power_pass.wgsl) is appended as (index, dt) to `list` at a
+// slot taken from `cursor`; the host sorts the list by index, which gives the CPU order.
+// One thread per voxel. Twin of the bit scan in src/cpu/power.rs::power_labels_rdma.
+// Bindings: rdma (u32, read), dt (i32, read), list (u32 pairs, write), cursor (atomic u32).
 
 @compute @workgroup_size(64)
 fn main(
@@ -13,7 +14,7 @@ fn main(
     if (i >= P.threads) {
         return;
     }
-    if (mark_ld(i) != 0u) {
+    if ((rdma[1u + (i >> 5u)] & (1u << (i & 31u))) != 0u) {
         let slot = atomicAdd(&cursor[0], 1u);
         if (slot < P.count) {
             list[2u * slot] = i;

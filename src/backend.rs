@@ -4,8 +4,8 @@
 use crate::cpu::edt::{edt, Border};
 use crate::cpu::envelope::Scale;
 use crate::cpu::or_reduce::or_reduce;
-use crate::cpu::power::power_labels;
-use crate::cpu::rdma::{rdma, Ball};
+use crate::cpu::power::power_labels_rdma;
+use crate::cpu::rdma::Ball;
 use crate::cpu::reverse::{hamming_counts, inside, reverse_values, Site};
 use crate::error::{Error, Result};
 use crate::volume::{dims3, Grid};
@@ -117,8 +117,7 @@ impl Backend for CpuBackend {
     }
     fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
         let dt = edt(f, border)?;
-        let (val, lab) = power_labels(f.dims3(), f.d(), &dt);
-        let balls = rdma(&dt, &val, &lab);
+        let (val, lab, balls) = power_labels_rdma(f.dims3(), f.d(), &dt);
         Ok((
             CpuLabels {
                 dims: f.dims().to_vec(),

@@ -256,7 +256,8 @@ pub fn build<B: Backend>(
         dims,
         levels[0].balls.len()
     ));
-    let mut field = backend.upload(grid)?;
+    // F_L of the current level; `None` at level N, whose field is `finest` (one upload).
+    let mut field: Option<B::Field> = None;
 
     // while |AM_N| > 1
     loop {
@@ -266,7 +267,7 @@ pub fn build<B: Backend>(
         }
         // F_{N−1} ← M(F_N)
         let t = Instant::now();
-        let next_field = backend.or_reduce(&field, f)?;
+        let next_field = backend.or_reduce(field.as_ref().unwrap_or(&finest), f)?;
         st.or_reduce += t.elapsed();
         let next_dims = backend.field_dims(&next_field);
         // AM_{N−1}, C_{N−1}
@@ -313,7 +314,7 @@ pub fn build<B: Backend>(
         let dag = if opts.dag {
             Some(dag_edges(
                 backend,
-                &field,
+                field.as_ref().unwrap_or(&finest),
                 &labels,
                 &next_labels,
                 &next_balls,
@@ -354,7 +355,7 @@ pub fn build<B: Backend>(
                         }
                     })
                     .collect();
-                field = next_field;
+                field = Some(next_field);
                 Work {
                     scale,
                     dims: next_dims,
@@ -414,7 +415,7 @@ pub fn build<B: Backend>(
                     s.parent = Some(new_index[p]);
                 }
                 // F_{N−1} ← ∪ t
-                field = backend.union_of_balls(&next_dims, &sites)?;
+                field = Some(backend.union_of_balls(&next_dims, &sites)?);
                 Work {
                     scale,
                     dims: next_dims,

@@ -62,3 +62,25 @@ fn hamming_counts_equal_values_then_count() {
         );
     }
 }
+
+#[test]
+fn rdma_marked_in_the_last_pass_equals_rdma() {
+    use hdma::cpu::edt::{edt, Border};
+    use hdma::cpu::power::{power_labels, power_labels_rdma};
+    use hdma::cpu::rdma::rdma;
+    let mut rng = StdRng::seed_from_u64(0x7d3a);
+    for case in 0..300 {
+        let d = rng.gen_range(1..=3);
+        let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..=24)).collect();
+        let mut g = hdma::volume::Grid::new(&dims).unwrap();
+        let p = rng.gen_range(0.3..1.0);
+        for i in 0..g.len() {
+            g.set(i, rng.gen_bool(p));
+        }
+        let dt = edt(&g, Border::Background).unwrap();
+        let (val, lab) = power_labels(g.dims3(), d, &dt);
+        let (v2, l2, balls) = power_labels_rdma(g.dims3(), d, &dt);
+        assert!(val == v2 && lab == l2, "case {case}: labels");
+        assert_eq!(balls, rdma(&dt, &val, &lab), "case {case} dims {dims:?}");
+    }
+}

@@ -1,7 +1,9 @@
 //! Separable power labeling over the DT² balls: label(q) = argmin_c |q − c|² − DT²(c), ties to
 //! the larger coordinate, in axis order x, y, z. CPU twin of `shaders/power_pass.wgsl`.
 use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF, NONE};
+use super::rdma::Ball;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// One labeling pass along `axis`. In the first pass (`first`), the sites are the voxels with
 /// `dt > 0`, valued `−dt`, labelled by their linear index; later passes take the previous
@@ -17,12 +19,30 @@ pub fn power_pass(
     val_out: &mut [i32],
     lab_out: &mut [u32],
 ) {
+    power_pass_marking(d, axis, first, dt, val_in, lab_in, val_out, lab_out, None)
+}
+
+/// [`power_pass`] that, when `marks` is given (the last pass), also marks the RDMA: bit
+/// `c & 31` of word `c >> 5` is set for every site `c` that labels a voxel with a negative
+/// power (as `rdma_mark`, fused; `shaders/power_pass.wgsl` with `P.mark`).
+#[allow(clippy::too_many_arguments)]
+pub fn power_pass_marking(
+    d: [usize; 3],
+    axis: usize,
+    first: bool,
+    dt: &[i32],
+    val_in: &[i32],
+    lab_in: &[u32],
+    val_out: &mut [i32],
+    lab_out: &mut [u32],
+    marks: Option<&[AtomicU32]>,
+) {
     let n = d[axis];
     let vp = SharedMut(val_out.as_mut_ptr());
     let lp = SharedMut(lab_out.as_mut_ptr());
     (0..line_count(d, axis)).into_par_iter().for_each_init(
-        || vec![0i32; n],
-        |buf, l| {
+        || (vec![0i32; n], vec![-1i32; n]),
+        |(buf, winners), l| {
             let line = line_of(d, axis, l);
             let at = |j: usize| line.base + j * line.stride;
             let g = |j: usize| {
@@ -38,11 +58,18 @@ pub fn power_pass(
                 }
             };
             let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
-            let mut winners = vec![-1i32; n];
             envelope_line(Scale::UNIT, n, g, buf, |k, s| winners[k] = s);
             for k in 0..n {
                 let s = winners[k];
                 let label = if s < 0 { NONE } else { lab(s as usize) };
+                if let Some(m) = marks {
+                    if buf[k] < 0 && label != NONE {
+                        let (w, bit) = ((label >> 5) as usize, 1u32 << (label & 31));
+                        if m[w].load(Ordering::Relaxed) & bit == 0 {
+                            m[w].fetch_or(bit, Ordering::Relaxed);
+                        }
+                    }
+                }
                 // SAFETY: lines are disjoint.
                 unsafe {
                     vp.write(at(k), buf[k]);
@@ -68,6 +95,52 @@ pub fn power_labels(dims: [usize; 3], d: usize, dt: &[i32]) -> (Vec<i32>, Vec<u3
         std::mem::swap(&mut la, &mut lb);
     }
     (va, la)
+}
+
+/// [`power_labels`] and the RDMA (balls in increasing index order), marked in the last pass.
+pub fn power_labels_rdma(
+    dims: [usize; 3],
+    d: usize,
+    dt: &[i32],
+) -> (Vec<i32>, Vec<u32>, Vec<Ball>) {
+    let len = dt.len();
+    let marks: Vec<AtomicU32> = (0..(len >> 5) + 1).map(|_| AtomicU32::new(0)).collect();
+    let mut va = vec![0i32; len];
+    let mut la = vec![0u32; len];
+    let last = |axis: usize| (axis + 1 == d).then_some(&marks[..]);
+    power_pass_marking(dims, 0, true, dt, &[], &[], &mut va, &mut la, last(0));
+    if d > 1 {
+        let mut vb = vec![0i32; len];
+        let mut lb = vec![0u32; len];
+        for axis in 1..d {
+            power_pass_marking(
+                dims,
+                axis,
+                false,
+                dt,
+                &va,
+                &la,
+                &mut vb,
+                &mut lb,
+                last(axis),
+            );
+            std::mem::swap(&mut va, &mut vb);
+            std::mem::swap(&mut la, &mut lb);
+        }
+    }
+    let mut balls = Vec::new();
+    for (w, m) in marks.iter().enumerate() {
+        let mut bits = m.load(Ordering::Relaxed);
+        while bits != 0 {
+            let i = 32 * w + bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            balls.push(Ball {
+                index: i as u32,
+                r2: dt[i],
+            });
+        }
+    }
+    (va, la, balls)
 }
 
 /// Brute force labels, for tests: argmin power over all sites, ties to the larger linear index

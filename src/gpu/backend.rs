@@ -162,7 +162,8 @@ impl GpuBackend {
         let shift = 63 - max_elems.leading_zeros();
         let shift = shift.min(31);
         let per_stage = lim.max_storage_buffers_per_shader_stage as usize;
-        let max_chunks = (per_stage / MAX_CHUNKED_BINDINGS).max(1);
+        // The power pass also binds one plain buffer (the RDMA marks).
+        let max_chunks = (per_stage.saturating_sub(1) / MAX_CHUNKED_BINDINGS).max(1);
         let mk = |label, usage| {
             ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -557,7 +558,13 @@ impl GpuBackend {
 
     // ---- stages --------------------------------------------------------------------------
 
-    fn record_edt(&mut self, rec: &mut Recorder, f: &GpuField, border: Border) -> Result<DevBuf> {
+    /// Records the EDT passes; returns DT² and the spare ping-pong buffer (when there is one).
+    fn record_edt(
+        &mut self,
+        rec: &mut Recorder,
+        f: &GpuField,
+        border: Border,
+    ) -> Result<(DevBuf, Option<DevBuf>)> {
         let d = dims3(&f.dims);
         let n = f.buf.len;
         let bp = match border {
@@ -579,6 +586,7 @@ impl GpuBackend {
             &[Bind::Chunked(&f.buf), Bind::Chunked(&a)],
         )?;
         self.stage(rec, "edt_first")?;
+        let mut spare = None;
         if f.dims.len() > 1 {
             let mut b = self.alloc(n, "hdma dt");
             for axis in 1..f.dims.len() {
@@ -596,8 +604,9 @@ impl GpuBackend {
                 self.stage(rec, "edt_pass")?;
                 std::mem::swap(&mut a, &mut b);
             }
+            spare = Some(b);
         }
-        Ok(a)
+        Ok((a, spare))
     }
 
     /// Fails with [`Error::NoBackground`] when an ignore-mode DT² is infinite (then it is
@@ -620,15 +629,33 @@ impl GpuBackend {
         let d = dims3(&f.dims);
         let n = f.buf.len;
         let mut rec = self.recorder(&f.dims);
-        let dt = self.record_edt(&mut rec, f, border)?;
-        // Power labeling.
-        let (mut va, mut la) = (self.alloc(n, "hdma val"), self.alloc(n, "hdma lab"));
+        let (dt, spare) = self.record_edt(&mut rec, f, border)?;
+        // RDMA marks (filled by the last power pass): count, bits, then a list of `cap` pairs.
+        let lim = self.ctx.device.limits();
+        let max_words = (lim.max_storage_buffer_binding_size.min(lim.max_buffer_size) / 4) as usize;
+        let nw = (n >> 5) + 1;
+        if 1 + nw > max_words {
+            return Err(Error::Gpu(format!(
+                "RDMA marks of {n} voxels exceed the device's largest storage binding"
+            )));
+        }
+        let cap = (n / 32).max(1024).min((max_words - 1 - nw) / 2);
+        let marks = self.plain(1 + nw + 2 * cap, "hdma rdma marks")?;
+        self.clear(&mut rec, &marks);
+        // Power labeling; the EDT's spare buffer holds the first values.
+        let d_axes = f.dims.len();
+        let va = spare.unwrap_or_else(|| self.alloc(n, "hdma val"));
+        let (mut va, mut la) = (va, self.alloc(n, "hdma lab"));
         let p = Params {
             din: dims4(d),
             dout: dims4(d),
             first: 1,
+            mark: (d_axes == 1) as u32,
+            count: cap as u32,
             ..Default::default()
         };
+        let dummy = self.dummy_rw.clone();
+        let rdma_bind = |axis: usize| if axis + 1 == d_axes { &marks } else { &dummy };
         self.dispatch(
             &mut rec,
             Kernel::PowerPass,
@@ -640,15 +667,17 @@ impl GpuBackend {
                 Bind::Chunked(&dt),
                 Bind::Chunked(&va),
                 Bind::Chunked(&la),
+                Bind::Plain(rdma_bind(0)),
             ],
         )?;
         self.stage(&mut rec, "power_pass")?;
-        if f.dims.len() > 1 {
+        if d_axes > 1 {
             let (mut vb, mut lb) = (self.alloc(n, "hdma val"), self.alloc(n, "hdma lab"));
-            for axis in 1..f.dims.len() {
+            for axis in 1..d_axes {
                 let p = Params {
                     axis: axis as u32,
                     first: 0,
+                    mark: (axis + 1 == d_axes) as u32,
                     ..p
                 };
                 self.dispatch(
@@ -662,6 +691,7 @@ impl GpuBackend {
                         Bind::Chunked(&la),
                         Bind::Chunked(&vb),
                         Bind::Chunked(&lb),
+                        Bind::Plain(rdma_bind(axis)),
                     ],
                 )?;
                 self.stage(&mut rec, "power_pass")?;
@@ -669,59 +699,41 @@ impl GpuBackend {
                 std::mem::swap(&mut la, &mut lb);
             }
         }
-        // RDMA marks and their count.
-        let mark = self.alloc(n, "hdma mark");
-        let count = self.plain(1, "hdma count")?;
-        for part in &mark.parts {
-            self.clear(&mut rec, part);
-        }
-        self.clear(&mut rec, &count);
-        let p = Params {
-            din: dims4(d),
-            dout: dims4(d),
-            ..Default::default()
-        };
-        self.dispatch(
-            &mut rec,
-            Kernel::RdmaMark,
-            p,
-            n,
-            &[
-                Bind::Chunked(&va),
-                Bind::Chunked(&la),
-                Bind::Chunked(&mark),
-                Bind::Plain(&count),
-            ],
-        )?;
-        self.stage(&mut rec, "rdma_mark")?;
         self.submit(rec);
         self.check_background(&dt, border)?;
-        let m = self.read_words(&count, 0, 1)?.first().copied().unwrap_or(0) as usize;
+        let m = self.read_words(&marks, 0, 1)?.first().copied().unwrap_or(0) as usize;
         let mut balls = Vec::with_capacity(m);
         if m > 0 {
-            let mut rec = self.recorder(&f.dims);
-            let list = self.plain(2 * m, "hdma rdma list")?;
-            let cursor = self.plain(1, "hdma cursor")?;
-            self.clear(&mut rec, &cursor);
-            let p = Params {
-                count: m as u32,
-                ..p
+            let words = if m <= cap {
+                self.read_words(&marks, 1 + nw, 2 * m)?
+            } else {
+                // The list overflowed: compact the marked bits.
+                let mut rec = self.recorder(&f.dims);
+                let list = self.plain(2 * m, "hdma rdma list")?;
+                let cursor = self.plain(1, "hdma cursor")?;
+                self.clear(&mut rec, &cursor);
+                let p = Params {
+                    din: dims4(d),
+                    dout: dims4(d),
+                    count: m as u32,
+                    ..Default::default()
+                };
+                self.dispatch(
+                    &mut rec,
+                    Kernel::RdmaCompact,
+                    p,
+                    n,
+                    &[
+                        Bind::Plain(&marks),
+                        Bind::Chunked(&dt),
+                        Bind::Plain(&list),
+                        Bind::Plain(&cursor),
+                    ],
+                )?;
+                self.stage(&mut rec, "rdma_compact")?;
+                self.submit(rec);
+                self.read_words(&list, 0, 2 * m)?
             };
-            self.dispatch(
-                &mut rec,
-                Kernel::RdmaCompact,
-                p,
-                n,
-                &[
-                    Bind::Chunked(&mark),
-                    Bind::Chunked(&dt),
-                    Bind::Plain(&list),
-                    Bind::Plain(&cursor),
-                ],
-            )?;
-            self.stage(&mut rec, "rdma_compact")?;
-            self.submit(rec);
-            let words = self.read_words(&list, 0, 2 * m)?;
             balls.extend(words.chunks_exact(2).map(|w| Ball {
                 index: w[0],
                 r2: w[1] as i32,
@@ -901,7 +913,7 @@ impl Backend for GpuBackend {
     fn edt(&mut self, f: &GpuField, border: Border) -> Result<Vec<i32>> {
         self.scoped(|s| {
             let mut rec = s.recorder(&f.dims);
-            let dt = s.record_edt(&mut rec, f, border)?;
+            let (dt, _) = s.record_edt(&mut rec, f, border)?;
             s.submit(rec);
             s.check_background(&dt, border)?;
             let w = s.read_devbuf(&dt)?;

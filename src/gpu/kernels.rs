@@ -142,18 +142,7 @@ pub const KERNELS: &[KernelDef] = &[
             ch("lab_in", Ty::U32, false),
             ch("val_out", Ty::I32, true),
             ch("lab_out", Ty::U32, true),
-        ],
-    },
-    KernelDef {
-        file: "rdma_mark",
-        entry: "main",
-        envelope: false,
-        source: include_str!("../../shaders/rdma_mark.wgsl"),
-        bindings: &[
-            ch("val", Ty::I32, false),
-            ch("lab", Ty::U32, false),
-            ch("mark", Ty::AtomicU32, true),
-            pl("count", Ty::AtomicU32, true),
+            pl("rdma", Ty::AtomicU32, true),
         ],
     },
     KernelDef {
@@ -162,7 +151,7 @@ pub const KERNELS: &[KernelDef] = &[
         envelope: false,
         source: include_str!("../../shaders/rdma_compact.wgsl"),
         bindings: &[
-            ch("mark", Ty::U32, false),
+            pl("rdma", Ty::U32, false),
             ch("dt", Ty::I32, false),
             pl("list", Ty::U32, true),
             pl("cursor", Ty::AtomicU32, true),
@@ -247,7 +236,6 @@ pub enum Kernel {
     EdtFirst,
     EdtPass,
     PowerPass,
-    RdmaMark,
     RdmaCompact,
     Gather,
     Fill,
@@ -261,12 +249,11 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel.
-    pub const ALL: [Kernel; 14] = [
+    pub const ALL: [Kernel; 13] = [
         Kernel::OrReduce,
         Kernel::EdtFirst,
         Kernel::EdtPass,
         Kernel::PowerPass,
-        Kernel::RdmaMark,
         Kernel::RdmaCompact,
         Kernel::Gather,
         Kernel::Fill,
@@ -309,8 +296,10 @@ pub struct Params {
     pub threads: u32,
     /// A count or value.
     pub count: u32,
+    /// Last power pass: mark the RDMA too.
+    pub mark: u32,
     /// Padding to 16 bytes.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
 const _: () = assert!(std::mem::size_of::<Params>() == 80);
