@@ -2,6 +2,7 @@
 //! (Broutta, Coeurjolly, Sivignon), on the GPU through wgpu/Vulkan, with a bit-exact CPU twin.
 pub mod backend;
 pub mod batch;
+pub mod bench;
 pub mod cpu;
 pub mod error;
 pub mod gpu;
