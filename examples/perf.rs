@@ -45,6 +45,10 @@ fn main() {
         g.count(),
         rss_peak_kib()
     );
+    if mode == "medial" {
+        medial(&g, reps);
+        return;
+    }
     if mode == "cpu" || mode == "both" {
         for _ in 0..reps {
             run(&mut CpuBackend, &g, "cpu");
@@ -86,4 +90,101 @@ fn main() {
             println!("  profiled sum {tot:.1} ms");
         }
     }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Per-pass times of the medial axis (EDT x, y, z; power x, y, z with the RDMA marks), CPU
+/// twin and GPU (profiled), medians of `reps` runs.
+fn medial(g: &hdma::volume::Grid, reps: usize) {
+    use hdma::cpu::edt::{edt_first, edt_pass, Border};
+    use hdma::cpu::power::power_pass_marking;
+    use std::sync::atomic::AtomicU32;
+    use std::time::Instant;
+    let d = g.dims3();
+    let n = g.len();
+    let mut cpu: Vec<Vec<f64>> = vec![Vec::new(); 7];
+    let mut dt_ref = Vec::new();
+    for _ in 0..reps {
+        let mut a = vec![0i32; n];
+        let mut b = vec![0i32; n];
+        let t = Instant::now();
+        edt_first(d, Border::Background, g.data(), &mut a);
+        cpu[0].push(t.elapsed().as_secs_f64() * 1e3);
+        for axis in 1..3 {
+            let t = Instant::now();
+            edt_pass(d, axis, Border::Background, &a, &mut b);
+            cpu[axis].push(t.elapsed().as_secs_f64() * 1e3);
+            std::mem::swap(&mut a, &mut b);
+        }
+        let marks: Vec<AtomicU32> = (0..(n >> 5) + 1).map(|_| AtomicU32::new(0)).collect();
+        let (mut va, mut la) = (b, vec![0u32; n]);
+        let (mut vb, mut lb) = (vec![0i32; n], vec![0u32; n]);
+        let t = Instant::now();
+        power_pass_marking(d, 0, true, &a, &[], &[], &mut va, &mut la, None);
+        cpu[3].push(t.elapsed().as_secs_f64() * 1e3);
+        for axis in 1..3 {
+            let m = (axis == 2).then_some(&marks[..]);
+            let t = Instant::now();
+            power_pass_marking(d, axis, false, &a, &va, &la, &mut vb, &mut lb, m);
+            cpu[3 + axis].push(t.elapsed().as_secs_f64() * 1e3);
+            std::mem::swap(&mut va, &mut vb);
+            std::mem::swap(&mut la, &mut lb);
+        }
+        let t = Instant::now();
+        let (_, _, r) = hdma::cpu::power::power_labels_rdma(d, 3, &a);
+        cpu[6].push(t.elapsed().as_secs_f64() * 1e3);
+        println!("cpu rdma balls {}", r.len());
+        dt_ref = a;
+    }
+    let names = [
+        "edt_x",
+        "edt_y",
+        "edt_z",
+        "pow_x",
+        "pow_y",
+        "pow_z(+mark)",
+        "power_labels_rdma",
+    ];
+    for (nm, v) in names.iter().zip(&cpu) {
+        println!(
+            "  cpu {nm:<18} {:>8.1} ms (median of {})",
+            median(v.clone()),
+            v.len()
+        );
+    }
+    let mut gpu = hdma::gpu::GpuBackend::new().expect("gpu");
+    let f = gpu.upload(g).expect("upload");
+    gpu.set_profiling(true);
+    let mut gt: Vec<Vec<f64>> = vec![Vec::new(); 7];
+    for _ in 0..reps {
+        let (_, balls) = gpu.medial_axis(&f, Border::Background).expect("medial");
+        println!("gpu rdma balls {}", balls.len());
+        for (i, s) in gpu.take_timings().iter().enumerate().take(7) {
+            gt[i].push(s.time.as_secs_f64() * 1e3);
+        }
+    }
+    let gn = [
+        "edt_first",
+        "edt_pass_y",
+        "edt_pass_z",
+        "power_x",
+        "power_y",
+        "power_z(+mark)",
+        "rdma",
+    ];
+    for (nm, v) in gn.iter().zip(&gt) {
+        if !v.is_empty() {
+            println!(
+                "  gpu {nm:<18} {:>8.1} ms (median of {})",
+                median(v.clone()),
+                v.len()
+            );
+        }
+    }
+    let dt = gpu.edt(&f, Border::Background).expect("edt");
+    println!("gpu dt == cpu dt: {}", dt == dt_ref);
 }

@@ -214,6 +214,58 @@ pub fn line_of(d: [usize; 3], axis: usize, l: usize) -> Line {
     }
 }
 
+/// Lines per tile in the CPU twins' passes along y and z: the lines of a tile are adjacent in
+/// x, so each row of the tile is `TILE` contiguous elements (one 64-byte cache line of `i32`).
+pub const TILE: usize = 16;
+
+/// Number of tiles along `axis` (1 or 2): runs of up to [`TILE`] lines with consecutive x.
+pub fn tile_count(d: [usize; 3], axis: usize) -> usize {
+    d[0].div_ceil(TILE) * (line_count(d, axis) / d[0].max(1))
+}
+
+/// Tile `t` along `axis` (1 or 2): its first line (the others follow at `base + 1, base + 2,
+/// ...`, same stride) and its width (≤ [`TILE`]). The lines of all tiles are exactly the lines
+/// of [`line_of`], each once.
+pub fn tile_of(d: [usize; 3], axis: usize, t: usize) -> (Line, usize) {
+    let per_row = d[0].div_ceil(TILE);
+    let (xt, r) = (t % per_row, t / per_row);
+    let x0 = xt * TILE;
+    (line_of(d, axis, r * d[0] + x0), (d[0] - x0).min(TILE))
+}
+
+/// Copies the `w` lines of a tile (first line `line`, `n` elements each) from `src` into
+/// `dst`, line after line (`dst[i·n + j]` = element `j` of line `i`), reading each row of the
+/// tile contiguously.
+#[inline]
+pub fn load_tile<T: Copy>(src: &[T], line: Line, w: usize, n: usize, dst: &mut [T]) {
+    for j in 0..n {
+        let row = &src[line.base + j * line.stride..][..w];
+        for (i, &v) in row.iter().enumerate() {
+            dst[i * n + j] = v;
+        }
+    }
+}
+
+/// The inverse of [`load_tile`]: writes `src` (line after line) back to the tile's elements.
+///
+/// # Safety
+/// The tile's elements are in bounds of `dst` and no other thread writes them concurrently.
+#[inline]
+pub(crate) unsafe fn store_tile<T: Copy>(
+    src: &[T],
+    line: Line,
+    w: usize,
+    n: usize,
+    dst: SharedMut<T>,
+) {
+    for k in 0..n {
+        let o = line.base + k * line.stride;
+        for i in 0..w {
+            dst.write(o + i, src[i * n + k]);
+        }
+    }
+}
+
 /// A raw pointer that may be shared across threads; every user writes disjoint elements.
 #[derive(Clone, Copy)]
 pub(crate) struct SharedMut<T>(pub *mut T);

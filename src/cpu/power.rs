@@ -1,6 +1,9 @@
 //! Separable power labeling over the DT² balls: label(q) = argmin_c |q − c|² − DT²(c), ties to
 //! the larger coordinate, in axis order x, y, z. CPU twin of `shaders/power_pass.wgsl`.
-use super::envelope::{envelope_line, line_count, line_of, Scale, SharedMut, INF, NONE};
+use super::envelope::{
+    envelope_line, line_count, line_of, load_tile, store_tile, tile_count, tile_of, Scale,
+    SharedMut, INF, NONE, TILE,
+};
 use super::rdma::Ball;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -25,6 +28,11 @@ pub fn power_pass(
 /// [`power_pass`] that, when `marks` is given (the last pass), also marks the RDMA: bit
 /// `c & 31` of word `c >> 5` is set for every site `c` that labels a voxel with a negative
 /// power (as `rdma_mark`, fused; `shaders/power_pass.wgsl` with `P.mark`).
+///
+/// Each line is the kernel's `main` (one envelope per line, same loops and values; the
+/// winner's label is looked up when the envelope emits it, as the kernel's `emit`). Along y
+/// and z the lines go [`TILE`] adjacent ones at a time through scratch blocks (copied in row by
+/// row, copied back the same way): a memory layout only, the values are the same.
 #[allow(clippy::too_many_arguments)]
 pub fn power_pass_marking(
     d: [usize; 3],
@@ -40,41 +48,98 @@ pub fn power_pass_marking(
     let n = d[axis];
     let vp = SharedMut(val_out.as_mut_ptr());
     let lp = SharedMut(lab_out.as_mut_ptr());
-    (0..line_count(d, axis)).into_par_iter().for_each_init(
-        || (vec![0i32; n], vec![-1i32; n]),
-        |(buf, winners), l| {
-            let line = line_of(d, axis, l);
-            let at = |j: usize| line.base + j * line.stride;
-            let g = |j: usize| {
-                let p = at(j);
-                if first {
-                    if dt[p] > 0 {
-                        -dt[p]
+    let mark = |v: i32, label: u32| {
+        if let Some(m) = marks {
+            if v < 0 && label != NONE {
+                let (w, bit) = ((label >> 5) as usize, 1u32 << (label & 31));
+                if m[w].load(Ordering::Relaxed) & bit == 0 {
+                    m[w].fetch_or(bit, Ordering::Relaxed);
+                }
+            }
+        }
+    };
+    let site = |v: i32| if v > 0 { -v } else { INF };
+    if axis == 0 {
+        // The lines are contiguous: one at a time.
+        (0..line_count(d, axis)).into_par_iter().for_each_init(
+            || (vec![0i32; n], vec![-1i32; n]),
+            |(buf, winners), l| {
+                let line = line_of(d, axis, l);
+                let at = |j: usize| line.base + j * line.stride;
+                let g = |j: usize| {
+                    let p = at(j);
+                    if first {
+                        site(dt[p])
                     } else {
-                        INF
+                        val_in[p]
                     }
-                } else {
-                    val_in[p]
-                }
-            };
-            let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
-            envelope_line(Scale::UNIT, n, g, buf, |k, s| winners[k] = s);
-            for k in 0..n {
-                let s = winners[k];
-                let label = if s < 0 { NONE } else { lab(s as usize) };
-                if let Some(m) = marks {
-                    if buf[k] < 0 && label != NONE {
-                        let (w, bit) = ((label >> 5) as usize, 1u32 << (label & 31));
-                        if m[w].load(Ordering::Relaxed) & bit == 0 {
-                            m[w].fetch_or(bit, Ordering::Relaxed);
-                        }
+                };
+                let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
+                envelope_line(Scale::UNIT, n, g, buf, |k, s| winners[k] = s);
+                for k in 0..n {
+                    let s = winners[k];
+                    let label = if s < 0 { NONE } else { lab(s as usize) };
+                    mark(buf[k], label);
+                    // SAFETY: lines are disjoint.
+                    unsafe {
+                        vp.write(at(k), buf[k]);
+                        lp.write(at(k), label);
                     }
                 }
-                // SAFETY: lines are disjoint.
-                unsafe {
-                    vp.write(at(k), buf[k]);
-                    lp.write(at(k), label);
+            },
+        );
+        return;
+    }
+    // Along y and z: TILE adjacent lines at a time, through scratch blocks (see `edt_pass`).
+    (0..tile_count(d, axis)).into_par_iter().for_each_init(
+        || {
+            (
+                vec![0i32; TILE * n],
+                vec![0u32; TILE * n],
+                vec![0i32; TILE * n],
+                vec![0u32; TILE * n],
+            )
+        },
+        |(gin, lin, vout, lout), t| {
+            let (line, w) = tile_of(d, axis, t);
+            if first {
+                load_tile(dt, line, w, n, gin);
+                for v in gin[..w * n].iter_mut() {
+                    *v = site(*v);
                 }
+            } else {
+                load_tile(val_in, line, w, n, gin);
+                load_tile(lab_in, line, w, n, lin);
+            }
+            for i in 0..w {
+                let g = &gin[i * n..(i + 1) * n];
+                let li = &lin[i * n..(i + 1) * n];
+                let vo = &mut vout[i * n..(i + 1) * n];
+                let lo = &mut lout[i * n..(i + 1) * n];
+                let lab = |j: usize| {
+                    if first {
+                        (line.base + i + j * line.stride) as u32
+                    } else {
+                        li[j]
+                    }
+                };
+                envelope_line(
+                    Scale::UNIT,
+                    n,
+                    |j| g[j],
+                    vo,
+                    |k, s| {
+                        lo[k] = if s < 0 { NONE } else { lab(s as usize) };
+                    },
+                );
+                for k in 0..n {
+                    mark(vo[k], lo[k]);
+                }
+            }
+            // SAFETY: tiles are disjoint.
+            unsafe {
+                store_tile(vout, line, w, n, vp);
+                store_tile(lout, line, w, n, lp);
             }
         },
     );
