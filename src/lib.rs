@@ -5,6 +5,7 @@ pub mod batch;
 pub mod bench;
 pub mod cpu;
 pub mod error;
+pub mod export;
 pub mod gpu;
 pub mod io;
 pub mod shapes;

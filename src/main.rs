@@ -109,6 +109,8 @@ enum Command {
         /// Also record the Sphere-DAG (Algorithm 1) parents of every sphere (reversible only).
         #[arg(long)]
         dag: bool,
+        #[command(flatten)]
+        export: ExportArgs,
     },
     /// Build the trees of many inputs with one device: resumable, shardable (see the README).
     Batch {
@@ -159,6 +161,10 @@ enum Command {
         /// Unmeasured builds before the runs.
         #[arg(long, default_value_t = 1)]
         warmup: usize,
+        /// Rounds that also time each stage (instrumented build and direct stage calls);
+        /// default: every run; 0: whole builds only.
+        #[arg(long)]
+        stage_runs: Option<usize>,
         /// Print the results as JSON on stdout.
         #[arg(long)]
         json: bool,
@@ -233,6 +239,7 @@ fn run(cli: Cli) -> Result<i32> {
         factor: 2,
         border: Border::Background,
         dag: false,
+        export: ExportArgs::default(),
     });
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
@@ -357,12 +364,14 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             factor,
             border,
             dag,
+            export,
         } => {
             let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
-            if let Some(out) = out {
-                check_output(out, &path)?;
-                if !force && out.exists() {
-                    bail!("{}: file exists (use --force to overwrite)", out.display());
+            let outputs = export.outputs(out.as_deref())?;
+            for (_, o) in &outputs {
+                check_output(o, &path)?;
+                if !force && o.exists() {
+                    bail!("{}: file exists (use --force to overwrite)", o.display());
                 }
             }
             let opts = BuildOptions {
@@ -381,23 +390,15 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             };
             let (tree, stats) =
                 build(backend, &grid, &opts, &mut progress).context(name.clone())?;
-            if let Some(out) = out {
-                write_atomic(out, *force, |w| {
-                    serde_json::to_writer(&mut *w, &tree).map_err(|e| hdma::Error::Format {
-                        path: out.clone(),
-                        msg: e.to_string(),
-                    })?;
-                    w.write_all(b"\n").map_err(|e| hdma::Error::io(out, e))
-                })?;
+            let world = export.world(None)?;
+            let sph = prepare_sph(&tree, &outputs, export, &world)?;
+            for (format, o) in &outputs {
+                write_output(&tree, *format, o, *force, export, &world, sph.as_ref())?;
             }
-            print_summary(
-                &name,
-                &grid,
-                &tree,
-                &stats,
-                &backend.describe(),
-                out.as_deref(),
-            );
+            print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
+            for (_, o) in &outputs {
+                println!("wrote {}", o.display());
+            }
             Ok(0)
         }
         Command::Batch {
@@ -583,6 +584,7 @@ fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
         shapes,
         runs,
         warmup,
+        stage_runs,
         json,
         bandwidth,
         bandwidth_mib,
@@ -598,6 +600,7 @@ fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
     let cfg = Config {
         runs: *runs,
         warmup: *warmup,
+        stage_runs: *stage_runs,
         factor: *factor,
         border: *border,
         threshold: *threshold,
@@ -650,4 +653,128 @@ fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
     } else {
         0
     })
+}
+
+/// Export options of `hdma build` (formats, level choice, world units).
+#[derive(Args, Clone, Default)]
+struct ExportArgs {
+    /// Output format, repeatable: json (the whole tree), sph (spheretree toolkit), flat
+    /// (one level as [{"origin":[x,y,z],"radius":r}]), urdf (one level as collision spheres),
+    /// obj (one level as UV-sphere meshes). --out is the base path: json writes it as given,
+    /// the others swap their ending in (tree.sph, tree.flat.json, tree.urdf, tree.obj).
+    #[arg(long = "format", value_name = "FORMAT")]
+    formats: Vec<hdma::export::Format>,
+    /// For flat, urdf and obj: the finest level with at most K spheres (default: the leaves).
+    #[arg(long, value_name = "K")]
+    max_spheres: Option<usize>,
+    /// For sph: the branching factor B; nodes with more children get intermediate nodes
+    /// (default: the largest child count, lowered until the file has at most 10M lines).
+    #[arg(long, value_name = "B")]
+    branch: Option<usize>,
+    /// For sph: keep only the coarsest N levels of the tree.
+    #[arg(long, value_name = "N")]
+    sph_levels: Option<usize>,
+    /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, value_name = "X,Y,Z")]
+    origin: Option<Vec<f64>>,
+    /// Exports: world length of one voxel.
+    #[arg(long, value_name = "S")]
+    voxel_size: Option<f64>,
+}
+
+impl ExportArgs {
+    /// The (format, path) pairs to write; json alone by default; nothing without --out.
+    fn outputs(&self, out: Option<&Path>) -> Result<Vec<(hdma::export::Format, PathBuf)>> {
+        let mut formats = self.formats.clone();
+        formats.sort();
+        formats.dedup();
+        let Some(out) = out else {
+            if !formats.is_empty() {
+                bail!("--format needs --out (the base path of the outputs)");
+            }
+            return Ok(Vec::new());
+        };
+        if formats.is_empty() {
+            formats.push(hdma::export::Format::Json);
+        }
+        Ok(formats.into_iter().map(|f| (f, f.path_for(out))).collect())
+    }
+
+    /// The voxel-to-world map: the options over `default` (a mesh's own placement).
+    fn world(&self, default: Option<hdma::export::World>) -> Result<hdma::export::World> {
+        let mut w = default.unwrap_or_default();
+        if let Some(o) = &self.origin {
+            let [x, y, z] = o.as_slice() else {
+                bail!("--origin: expected X,Y,Z");
+            };
+            w.origin = [*x, *y, *z];
+        }
+        if let Some(s) = self.voxel_size {
+            w.voxel_size = s;
+        }
+        w.check()?;
+        Ok(w)
+    }
+}
+
+/// The `.sph` regrouping when one of `outputs` is sph, done before anything is written.
+fn prepare_sph(
+    tree: &SphereTree,
+    outputs: &[(hdma::export::Format, PathBuf)],
+    export: &ExportArgs,
+    world: &hdma::export::World,
+) -> Result<Option<hdma::export::sph::SphTree>> {
+    use hdma::export::{sph, Format};
+    let Some((_, path)) = outputs.iter().find(|(f, _)| *f == Format::Sph) else {
+        return Ok(None);
+    };
+    let opts = sph::SphOptions {
+        branch: export.branch,
+        levels: export.sph_levels,
+    };
+    let t = sph::to_sph(tree, world, &opts).context(path.display().to_string())?;
+    Ok(Some(t))
+}
+
+/// Writes `tree` as `format` to `path` (atomically); `sph` is the prepared `.sph` tree.
+fn write_output(
+    tree: &SphereTree,
+    format: hdma::export::Format,
+    path: &Path,
+    force: bool,
+    export: &ExportArgs,
+    world: &hdma::export::World,
+    sph: Option<&hdma::export::sph::SphTree>,
+) -> Result<()> {
+    use hdma::export::{self, Format};
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "object".into());
+    let name = name.strip_suffix(".flat").unwrap_or(&name).to_string();
+    match format {
+        Format::Json => write_atomic(path, force, |w| {
+            serde_json::to_writer(&mut *w, tree).map_err(|e| hdma::Error::Format {
+                path: path.to_path_buf(),
+                msg: e.to_string(),
+            })?;
+            w.write_all(b"\n").map_err(|e| hdma::Error::io(path, e))
+        })?,
+        Format::Sph => {
+            let Some(t) = sph else {
+                bail!("internal: the .sph tree was not prepared");
+            };
+            write_atomic(path, force, |w| export::sph::write_sph(w, path, t))?;
+        }
+        Format::Flat | Format::Urdf | Format::Obj => {
+            let level = export::choose_level(tree, export.max_spheres)?;
+            let spheres = export::level_spheres(tree, level, world)?;
+            write_atomic(path, force, |w| match format {
+                Format::Flat => export::flat::write_flat(w, path, &spheres),
+                Format::Urdf => export::urdf::write_urdf(w, path, &name, &spheres),
+                _ => export::obj::write_obj(w, path, &spheres),
+            })?;
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,194 @@
+//! Exports of a sphere-tree for other tools: the Bradshaw/O'Sullivan spheretree toolkit's
+//! `.sph` ([`sph`]), flat per-level JSON as robot tools read it ([`flat`]), URDF collision
+//! spheres ([`urdf`]) and a Wavefront `.obj` of a level's spheres as UV-sphere meshes
+//! ([`obj`]).
+//!
+//! Every export works in world units: a tree's centres and radii are in the input's
+//! voxel-index space, and [`World`] maps them as `world = origin + voxel_size · c`,
+//! `r_world = voxel_size · r` (for meshes, the mesh's own coordinates and units).
+use crate::error::{Error, Result};
+use crate::tree::SphereTree;
+use std::path::{Path, PathBuf};
+
+pub mod flat;
+pub mod obj;
+pub mod sph;
+pub mod urdf;
+
+/// The map from voxel-index space to world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct World {
+    /// World position of voxel-index coordinates (0, 0, 0).
+    pub origin: [f64; 3],
+    /// World length of one voxel.
+    pub voxel_size: f64,
+}
+
+impl Default for World {
+    fn default() -> Self {
+        World {
+            origin: [0.0; 3],
+            voxel_size: 1.0,
+        }
+    }
+}
+
+impl World {
+    /// Checks that the voxel size is positive and everything is finite.
+    pub fn check(&self) -> Result<()> {
+        if !(self.voxel_size.is_finite() && self.voxel_size > 0.0) {
+            return Err(Error::Invalid(format!(
+                "voxel size {}: expected a positive number",
+                self.voxel_size
+            )));
+        }
+        if self.origin.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Invalid(format!(
+                "origin {:?}: expected finite numbers",
+                self.origin
+            )));
+        }
+        Ok(())
+    }
+    /// World position of a centre given in voxel-index coordinates (1 to 3 axes; missing axes
+    /// are 0).
+    pub fn point(&self, c: &[f64]) -> [f64; 3] {
+        let mut p = self.origin;
+        for (a, v) in c.iter().take(3).enumerate() {
+            p[a] += self.voxel_size * v;
+        }
+        p
+    }
+    /// World length of a length given in voxels.
+    pub fn length(&self, r: f64) -> f64 {
+        self.voxel_size * r
+    }
+}
+
+/// An output format of `hdma build`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Format {
+    /// The whole tree as hdma's JSON (schema in the README).
+    Json,
+    /// The spheretree toolkit's `.sph`: a complete B-ary tree, breadth first.
+    Sph,
+    /// One level as `[{"origin":[x,y,z],"radius":r}, ...]`.
+    Flat,
+    /// One level as URDF collision spheres of one link.
+    Urdf,
+    /// One level as UV-sphere meshes in a Wavefront `.obj`.
+    Obj,
+}
+
+impl std::str::FromStr for Format {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "json" => Ok(Format::Json),
+            "sph" => Ok(Format::Sph),
+            "flat" => Ok(Format::Flat),
+            "urdf" => Ok(Format::Urdf),
+            "obj" => Ok(Format::Obj),
+            _ => Err(Error::Invalid(format!(
+                "format '{s}': expected json, sph, flat, urdf or obj"
+            ))),
+        }
+    }
+}
+
+impl Format {
+    /// The file ending this format's output gets in place of the base path's extension.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Format::Json => "json",
+            Format::Sph => "sph",
+            Format::Flat => "flat.json",
+            Format::Urdf => "urdf",
+            Format::Obj => "obj",
+        }
+    }
+    /// The output path of this format for the base path `base` (`--out`): JSON keeps `base`
+    /// as given, the others swap their ending in (`tree.json` → `tree.sph`, `tree.flat.json`,
+    /// `tree.urdf`, `tree.obj`).
+    pub fn path_for(self, base: &Path) -> PathBuf {
+        if self == Format::Json {
+            return base.to_path_buf();
+        }
+        let stem = base
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "tree".into());
+        base.with_file_name(format!("{stem}.{}", self.suffix()))
+    }
+}
+
+/// The index (root first) of the finest level with at most `max_spheres` spheres; the leaves
+/// without a limit. An error when even the root level has more.
+pub fn choose_level(tree: &SphereTree, max_spheres: Option<usize>) -> Result<usize> {
+    if tree.levels.is_empty() {
+        return Err(Error::Invalid("the tree has no level".into()));
+    }
+    let Some(k) = max_spheres else {
+        return Ok(tree.levels.len() - 1);
+    };
+    tree.levels
+        .iter()
+        .rposition(|l| l.spheres.len() <= k)
+        .ok_or_else(|| {
+            Error::Invalid(format!(
+                "--max-spheres {k}: even the coarsest level has {} spheres",
+                tree.levels[0].spheres.len()
+            ))
+        })
+}
+
+/// One sphere in world units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorldSphere {
+    /// Centre.
+    pub center: [f64; 3],
+    /// Radius.
+    pub radius: f64,
+}
+
+/// The spheres of level `level` (root first) of `tree`, in world units.
+pub fn level_spheres(tree: &SphereTree, level: usize, world: &World) -> Result<Vec<WorldSphere>> {
+    let l = tree.levels.get(level).ok_or_else(|| {
+        Error::Invalid(format!(
+            "level {level}: the tree has {} levels",
+            tree.levels.len()
+        ))
+    })?;
+    Ok(l.spheres
+        .iter()
+        .map(|s| WorldSphere {
+            center: world.point(&s.center),
+            radius: world.length(s.radius),
+        })
+        .collect())
+}
+
+/// A name usable as an XML attribute and a URDF link name: letters, digits, `_`, `-` and `.`
+/// kept, anything else turned into `_`.
+pub fn sanitize_name(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() {
+        "object".into()
+    } else {
+        s
+    }
+}
+
+/// Maps a write error on `path` to the crate's error.
+pub(crate) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |e| Error::io(path, e)
+}
