@@ -1,0 +1,36 @@
+//! Large volumes (run with `cargo test --test large -- --ignored`; minutes on lavapipe, ~8 GB):
+//! bunny-512 needs several storage bindings per buffer on lavapipe; the GPU tree must equal the
+//! CPU tree.
+use hdma::backend::CpuBackend;
+use hdma::gpu::GpuBackend;
+use hdma::io::{read_grid, ReadOptions};
+use hdma::tree::{build, BuildOptions};
+use std::path::Path;
+use std::time::Instant;
+
+#[test]
+#[ignore]
+fn bunny_512_tree_gpu_equals_cpu() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/volgallery/bunny-512.vol");
+    let grid = read_grid(&path, &ReadOptions::default(), 0).unwrap();
+    let opts = BuildOptions::default();
+    let t = Instant::now();
+    let mut gpu = GpuBackend::new().unwrap();
+    let (g, gs) = build(&mut gpu, &grid, &opts, &mut |l| eprintln!("gpu: {l}")).unwrap();
+    eprintln!("gpu build {:.1} s {gs:?}", t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let (c, cs) = build(&mut CpuBackend, &grid, &opts, &mut |l| {
+        eprintln!("cpu: {l}")
+    })
+    .unwrap();
+    eprintln!("cpu build {:.1} s {cs:?}", t.elapsed().as_secs_f64());
+    assert!(g == c, "GPU and CPU trees of bunny-512 differ");
+    let rep = hdma::verify::verify(&g, &grid);
+    assert!(rep.ok(), "{rep:?}");
+    eprintln!(
+        "levels {} leaves {}",
+        g.levels.len(),
+        g.levels.last().unwrap().spheres.len()
+    );
+}
