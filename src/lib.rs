@@ -9,6 +9,7 @@ pub mod export;
 pub mod gpu;
 pub mod io;
 pub mod shapes;
+pub mod spirv;
 pub mod tree;
 pub mod verify;
 pub mod volume;

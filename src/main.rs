@@ -139,6 +139,15 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         jobs: usize,
     },
+    /// Write the SPIR-V of every kernel (naga's output, one storage binding per buffer).
+    Shaders {
+        /// Folder for FILE.ENTRY.spv.
+        #[arg(long)]
+        spirv: PathBuf,
+        /// Replace existing files.
+        #[arg(long)]
+        force: bool,
+    },
     /// Check a sphere-tree against its input: coverage (G1), nesting (G2), exact leaves (G3).
     Verify {
         /// The tree JSON written by `hdma build`.
@@ -243,6 +252,12 @@ fn run(cli: Cli) -> Result<i32> {
     });
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
+    }
+    if let Command::Shaders { spirv, force } = &command {
+        for p in hdma::spirv::write_spirv(spirv, *force)? {
+            println!("{}", p.display());
+        }
+        return Ok(0);
     }
     if let Command::Bench { .. } = &command {
         return bench_cmd(&command, cli.common.backend);
@@ -490,7 +505,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             Ok(if failed.is_empty() { 0 } else { 1 })
         }
-        Command::Verify { .. } | Command::Bench { .. } => {
+        Command::Verify { .. } | Command::Bench { .. } | Command::Shaders { .. } => {
             unreachable!("handled before the backend is chosen")
         }
     }
@@ -675,7 +690,12 @@ struct ExportArgs {
     #[arg(long, value_name = "N")]
     sph_levels: Option<usize>,
     /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel.
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, value_name = "X,Y,Z")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        value_name = "X,Y,Z"
+    )]
     origin: Option<Vec<f64>>,
     /// Exports: world length of one voxel.
     #[arg(long, value_name = "S")]
