@@ -8,6 +8,8 @@ pub mod error;
 pub mod export;
 pub mod gpu;
 pub mod io;
+pub mod layout;
+pub mod mesh;
 pub mod shapes;
 pub mod spirv;
 pub mod tree;

@@ -1,0 +1,165 @@
+//! A flat, GPU-ready layout of a sphere-tree for renderers: one array of `#[repr(C)]` nodes in
+//! breadth-first order (root level first; the children of a node are contiguous) and one array
+//! of level ranges. [`NODE_WGSL`] declares the same structs for WGSL; a test checks the two
+//! layouts against each other with naga's layouter.
+use crate::error::{Error, Result};
+use crate::gpu::device::GpuContext;
+use crate::tree::SphereTree;
+use bytemuck::{Pod, Zeroable};
+
+/// One sphere of the tree (32 bytes, 16-byte aligned as WGSL's `vec3<f32>` wants).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Node {
+    /// Centre in world units (the tree's voxel-index space unless the caller transformed it).
+    pub center: [f32; 3],
+    /// Radius, rounded so that the f32 sphere contains the f64 one.
+    pub radius: f32,
+    /// Index of the first child in the node array (meaningless when `child_count` is 0).
+    pub first_child: u32,
+    /// Number of children (contiguous from `first_child`).
+    pub child_count: u32,
+    /// Index of the parent node, `u32::MAX` at the root level.
+    pub parent: u32,
+    /// Level of the node, 0 = root level.
+    pub level: u32,
+}
+
+/// The nodes of one level: `nodes[first .. first + count]`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Pod, Zeroable)]
+pub struct LevelRange {
+    pub first: u32,
+    pub count: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<Node>() == 32);
+const _: () = assert!(std::mem::size_of::<LevelRange>() == 8);
+
+/// The WGSL declaration of [`Node`] and [`LevelRange`].
+pub const NODE_WGSL: &str = "struct Node {
+    center: vec3<f32>,
+    radius: f32,
+    first_child: u32,
+    child_count: u32,
+    parent: u32,
+    level: u32,
+}
+struct LevelRange {
+    first: u32,
+    count: u32,
+}
+";
+
+/// An f32 sphere that contains the f64 sphere (centre rounding absorbed by the radius).
+fn conservative(center: &[f64], radius: f64) -> ([f32; 3], f32) {
+    let mut c = [0f32; 3];
+    let mut err2 = 0.0;
+    for (a, &v) in center.iter().enumerate().take(3) {
+        c[a] = v as f32;
+        err2 += (v - c[a] as f64).powi(2);
+    }
+    let need = radius + err2.sqrt();
+    let mut r = need as f32;
+    while (r as f64) < need {
+        r = f32::from_bits(r.to_bits() + 1);
+    }
+    (c, r)
+}
+
+/// Flattens `tree` (root level first). Within a level, nodes are ordered by parent so that
+/// every node's children are contiguous.
+pub fn flatten(tree: &SphereTree) -> Result<(Vec<Node>, Vec<LevelRange>)> {
+    let mut nodes: Vec<Node> = Vec::new();
+    let mut ranges = Vec::new();
+    // position of each sphere of the previous level in `nodes`
+    let mut prev_pos: Vec<u32> = Vec::new();
+    for (li, level) in tree.levels.iter().enumerate() {
+        let first = nodes.len() as u32;
+        let mut order: Vec<usize> = (0..level.spheres.len()).collect();
+        let parent_node = |i: usize| -> Result<u32> {
+            match level.spheres[i].parent {
+                None if li == 0 => Ok(u32::MAX),
+                Some(p) if li > 0 => prev_pos
+                    .get(p as usize)
+                    .copied()
+                    .ok_or_else(|| Error::Invalid(format!("level {li}: parent {p} out of range"))),
+                _ => Err(Error::Invalid(format!(
+                    "level {li}: sphere {i} has a bad parent"
+                ))),
+            }
+        };
+        let mut parents = Vec::with_capacity(order.len());
+        for i in 0..level.spheres.len() {
+            parents.push(parent_node(i)?);
+        }
+        order.sort_by_key(|&i| (parents[i], i));
+        let mut pos = vec![0u32; level.spheres.len()];
+        for &i in &order {
+            let s = &level.spheres[i];
+            let (center, radius) = conservative(&s.center, s.radius);
+            pos[i] = nodes.len() as u32;
+            let parent = parents[i];
+            if parent != u32::MAX {
+                let p = &mut nodes[parent as usize];
+                if p.child_count == 0 {
+                    p.first_child = pos[i];
+                }
+                p.child_count += 1;
+            }
+            nodes.push(Node {
+                center,
+                radius,
+                first_child: 0,
+                child_count: 0,
+                parent,
+                level: li as u32,
+            });
+        }
+        ranges.push(LevelRange {
+            first,
+            count: nodes.len() as u32 - first,
+        });
+        prev_pos = pos;
+    }
+    Ok((nodes, ranges))
+}
+
+/// The flat tree on a device, ready to bind as two read-only storage buffers.
+pub struct TreeBuffers {
+    /// `array<Node>`.
+    pub nodes: wgpu::Buffer,
+    /// `array<LevelRange>`.
+    pub levels: wgpu::Buffer,
+    pub node_count: u32,
+    pub level_count: u32,
+}
+
+/// Uploads the flat layout of `tree` to the context's device (usage STORAGE | COPY_SRC |
+/// COPY_DST). Returns the host copy too.
+pub fn upload(
+    ctx: &GpuContext,
+    tree: &SphereTree,
+) -> Result<(TreeBuffers, Vec<Node>, Vec<LevelRange>)> {
+    let (nodes, ranges) = flatten(tree)?;
+    let dev = ctx.device();
+    let make = |label: &str, bytes: &[u8]| {
+        let buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).max(4).next_multiple_of(4),
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        ctx.queue().write_buffer(&buf, 0, bytes);
+        buf
+    };
+    let tb = TreeBuffers {
+        nodes: make("hdma tree nodes", bytemuck::cast_slice(&nodes)),
+        levels: make("hdma tree levels", bytemuck::cast_slice(&ranges)),
+        node_count: nodes.len() as u32,
+        level_count: ranges.len() as u32,
+    };
+    Ok((tb, nodes, ranges))
+}
