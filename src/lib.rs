@@ -8,6 +8,7 @@ pub mod error;
 pub mod export;
 pub mod gpu;
 pub mod io;
+pub mod mesh;
 pub mod layout;
 pub mod mesh;
 pub mod shapes;

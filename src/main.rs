@@ -41,7 +41,8 @@ enum BackendChoice {
 
 #[derive(Args, Clone)]
 struct Input {
-    /// Input volume (.vol, .longvol, .pgm3d, .pgm, .raw).
+    /// Input volume (.vol, .longvol, .pgm3d, .pgm, .raw) or mesh (.obj, .stl, .off, .ply,
+    /// voxelized solid).
     input: Option<PathBuf>,
     /// A built-in shape instead of a file: NAME[:SIZE[:SEED]] with NAME one of ball,
     /// ellipsoid, torus, box, balls, disk, ring (e.g. ball:64, torus:96x96x48).
@@ -56,6 +57,8 @@ struct Input {
     /// Bytes per voxel of a .raw input (1, 2, 4 or 8, little-endian).
     #[arg(long)]
     raw_bytes: Option<usize>,
+    #[command(flatten)]
+    mesh: MeshArgs,
 }
 
 #[derive(Args, Clone)]
@@ -241,6 +244,7 @@ fn run(cli: Cli) -> Result<i32> {
             threshold: 0,
             raw_dims: None,
             raw_bytes: None,
+            mesh: MeshArgs::default(),
         },
         out: None,
         force: false,
@@ -281,6 +285,10 @@ fn run(cli: Cli) -> Result<i32> {
 
 /// Loads the input grid (a file or a built-in shape) and a name for messages.
 fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Option<PathBuf>)> {
+    if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
+        let v = input.mesh.voxelize(path)?;
+        return Ok((v.grid, path.display().to_string(), Some(path.clone())));
+    }
     if let Some(path) = &input.input {
         let opts = ReadOptions {
             raw_dims: input.raw_dims.clone(),
@@ -381,7 +389,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             dag,
             export,
         } => {
-            let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
+            let (grid, name, path, mesh_world) = load_build(input)?;
             let outputs = export.outputs(out.as_deref())?;
             for (_, o) in &outputs {
                 check_output(o, &path)?;
@@ -405,7 +413,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             };
             let (tree, stats) =
                 build(backend, &grid, &opts, &mut progress).context(name.clone())?;
-            let world = export.world(None)?;
+            let world = export.world(mesh_world, input.mesh.voxel_size)?;
             let sph = prepare_sph(&tree, &outputs, export, &world)?;
             for (format, o) in &outputs {
                 write_output(&tree, *format, o, *force, export, &world, sph.as_ref())?;
@@ -697,9 +705,6 @@ struct ExportArgs {
         value_name = "X,Y,Z"
     )]
     origin: Option<Vec<f64>>,
-    /// Exports: world length of one voxel.
-    #[arg(long, value_name = "S")]
-    voxel_size: Option<f64>,
 }
 
 impl ExportArgs {
@@ -721,7 +726,11 @@ impl ExportArgs {
     }
 
     /// The voxel-to-world map: the options over `default` (a mesh's own placement).
-    fn world(&self, default: Option<hdma::export::World>) -> Result<hdma::export::World> {
+    fn world(
+        &self,
+        default: Option<hdma::export::World>,
+        voxel_size: Option<f64>,
+    ) -> Result<hdma::export::World> {
         let mut w = default.unwrap_or_default();
         if let Some(o) = &self.origin {
             let [x, y, z] = o.as_slice() else {
@@ -729,7 +738,7 @@ impl ExportArgs {
             };
             w.origin = [*x, *y, *z];
         }
-        if let Some(s) = self.voxel_size {
+        if let (None, Some(s)) = (default, voxel_size) {
             w.voxel_size = s;
         }
         w.check()?;
@@ -797,4 +806,59 @@ fn write_output(
         }
     }
     Ok(())
+}
+
+/// Mesh inputs: voxelization options (also the world voxel size of the exports).
+#[derive(Args, Clone)]
+struct MeshArgs {
+    /// Meshes: voxels along the longest side of the bounding box.
+    #[arg(long, default_value_t = 64, value_name = "N")]
+    resolution: usize,
+    /// World length of one voxel: for meshes the voxelization step (overrides --resolution),
+    /// for volumes the scale of the exports (world = origin + voxel_size · voxel).
+    #[arg(long, value_name = "S")]
+    voxel_size: Option<f64>,
+    /// Meshes: also take every voxel whose cube touches a triangle.
+    #[arg(long)]
+    conservative: bool,
+}
+
+impl Default for MeshArgs {
+    fn default() -> Self {
+        MeshArgs {
+            resolution: 64,
+            voxel_size: None,
+            conservative: false,
+        }
+    }
+}
+
+impl MeshArgs {
+    /// Reads and voxelizes the mesh `path`, warning on stderr when it is not watertight.
+    fn voxelize(&self, path: &Path) -> Result<hdma::mesh::Voxelized> {
+        let opts = hdma::mesh::VoxelizeOptions {
+            resolution: self.resolution,
+            voxel_size: self.voxel_size,
+            conservative: self.conservative,
+        };
+        let mut warn = |m: &str| eprintln!("hdma: warning: {}: {m}", path.display());
+        Ok(hdma::mesh::load_mesh(path, &opts, &mut warn)?)
+    }
+}
+
+/// [`load`] for `build`, with the placement of a mesh input (exports in mesh units).
+fn load_build(
+    input: &Input,
+) -> Result<(Grid, String, Option<PathBuf>, Option<hdma::export::World>)> {
+    if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
+        let v = input.mesh.voxelize(path)?;
+        return Ok((
+            v.grid,
+            path.display().to_string(),
+            Some(path.clone()),
+            Some(v.world),
+        ));
+    }
+    let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
+    Ok((grid, name, path, None))
 }
