@@ -45,8 +45,8 @@ fn main() {
         g.count(),
         rss_peak_kib()
     );
-    if mode == "medial" {
-        medial(&g, reps);
+    if mode == "medial" || mode == "medialcpu" || mode == "medialgpu" {
+        medial(&g, reps, mode != "medialcpu", mode != "medialgpu");
         return;
     }
     if mode == "cpu" || mode == "both" {
@@ -92,6 +92,19 @@ fn main() {
     }
 }
 
+/// User + system CPU seconds of this process (all threads), from /proc/self/stat.
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let f: Vec<&str> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -99,7 +112,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Per-pass times of the medial axis (EDT x, y, z; power x, y, z with the RDMA marks), CPU
 /// twin and GPU (profiled), medians of `reps` runs.
-fn medial(g: &hdma::volume::Grid, reps: usize) {
+fn medial(g: &hdma::volume::Grid, reps: usize, with_gpu: bool, with_cpu: bool) {
     use hdma::cpu::edt::{edt_first, edt_pass, Border};
     use hdma::cpu::power::power_pass_marking;
     use std::sync::atomic::AtomicU32;
@@ -108,7 +121,7 @@ fn medial(g: &hdma::volume::Grid, reps: usize) {
     let n = g.len();
     let mut cpu: Vec<Vec<f64>> = vec![Vec::new(); 7];
     let mut dt_ref = Vec::new();
-    for _ in 0..reps {
+    for _ in 0..if with_cpu { reps } else { 0 } {
         let mut a = vec![0i32; n];
         let mut b = vec![0i32; n];
         let t = Instant::now();
@@ -149,16 +162,20 @@ fn medial(g: &hdma::volume::Grid, reps: usize) {
         "pow_z(+mark)",
         "power_labels_rdma",
     ];
-    for (nm, v) in names.iter().zip(&cpu) {
+    for (nm, v) in names.iter().zip(&cpu).filter(|(_, v)| !v.is_empty()) {
         println!(
             "  cpu {nm:<18} {:>8.1} ms (median of {})",
             median(v.clone()),
             v.len()
         );
     }
+    if !with_gpu {
+        return;
+    }
     let mut gpu = hdma::gpu::GpuBackend::new().expect("gpu");
     let f = gpu.upload(g).expect("upload");
     gpu.set_profiling(true);
+    let cpu0 = cpu_seconds();
     let mut gt: Vec<Vec<f64>> = vec![Vec::new(); 7];
     for _ in 0..reps {
         let (_, balls) = gpu.medial_axis(&f, Border::Background).expect("medial");
@@ -185,6 +202,12 @@ fn medial(g: &hdma::volume::Grid, reps: usize) {
             );
         }
     }
+    println!(
+        "  gpu process cpu time {:.3} s per medial axis (user + sys, all threads)",
+        (cpu_seconds() - cpu0) / reps as f64
+    );
     let dt = gpu.edt(&f, Border::Background).expect("edt");
-    println!("gpu dt == cpu dt: {}", dt == dt_ref);
+    if with_cpu {
+        println!("gpu dt == cpu dt: {}", dt == dt_ref);
+    }
 }

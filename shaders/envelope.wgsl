@@ -36,9 +36,13 @@ fn separator(sc: Scale, i: i32, gi: i32, u: i32, gu: i32) -> i32 {
 }
 
 // Phase 1 alone: the stack of sites that own a part of the line, from left to right; returns
-// its length (at most the number of sites). As envelope.rs::envelope_stack.
+// its length (at most the number of sites). As envelope.rs::envelope_stack. The top entry is
+// kept in registers (ts, tt, tg = site, start, value) and only re-read after a pop.
 fn envelope_stack(sc: Scale, n_in: u32, n_out: u32) -> u32 {
     var nq: u32 = 0u;
+    var ts: i32 = 0;
+    var tt: i32 = 0;
+    var tg: i32 = 0;
     for (var j: u32 = 0u; j < n_in; j = j + 1u) {
         let gj = site_g(j);
         if (gj == INF) {
@@ -49,11 +53,14 @@ fn envelope_stack(sc: Scale, n_in: u32, n_out: u32) -> u32 {
             if (nq == 0u) {
                 break;
             }
-            let e = line_ld(nq - 1u);
-            let s = e & 0xFFFF;
-            let t = e >> 16u;
-            if (power(sc, t, ju, gj) <= power(sc, t, s, site_g(u32(s)))) {
+            if (power(sc, tt, ju, gj) <= power(sc, tt, ts, tg)) {
                 nq = nq - 1u;
+                if (nq > 0u) {
+                    let e = line_ld(nq - 1u);
+                    ts = e & 0xFFFF;
+                    tt = e >> 16u;
+                    tg = site_g(u32(ts));
+                }
             } else {
                 break;
             }
@@ -61,13 +68,18 @@ fn envelope_stack(sc: Scale, n_in: u32, n_out: u32) -> u32 {
         if (nq == 0u) {
             line_st(0u, ju);
             nq = 1u;
+            ts = ju;
+            tt = 0;
+            tg = gj;
         } else {
-            let s = line_ld(nq - 1u) & 0xFFFF;
-            let w = separator(sc, s, site_g(u32(s)), ju, gj);
+            let w = separator(sc, ts, tg, ju, gj);
             // `(w as usize) < n_out` on the CPU: a negative w never fits.
             if (bitcast<u32>(w) < n_out) {
                 line_st(nq, ju | (w << 16u));
                 nq = nq + 1u;
+                ts = ju;
+                tt = w;
+                tg = gj;
             }
         }
     }
@@ -131,15 +143,22 @@ fn envelope_line(sc: Scale, n_in: u32, n_out: u32) {
         }
         return;
     }
+    // The current entry (s, t, gs) is re-read only when q moves: entry q - 1 is read after
+    // query k >= q has been written, and q - 1 < k, so it is still intact.
     var q: u32 = nq - 1u;
+    var e = line_ld(q);
+    var s = e & 0xFFFF;
+    var t = e >> 16u;
+    var gs = site_g(u32(s));
     for (var kk: u32 = n_out; kk > 0u; kk = kk - 1u) {
         let k = kk - 1u;
-        let e = line_ld(q);
-        let s = e & 0xFFFF;
-        let t = e >> 16u;
-        emit(k, s, power(sc, i32(k), s, site_g(u32(s))));
+        emit(k, s, power(sc, i32(k), s, gs));
         if (i32(k) == t && q > 0u) {
             q = q - 1u;
+            e = line_ld(q);
+            s = e & 0xFFFF;
+            t = e >> 16u;
+            gs = site_g(u32(s));
         }
     }
 }

@@ -9,6 +9,10 @@
 // the stack), lab_out (u32, write), rdma (atomic u32).
 
 var<private> L: Line;
+// The label of site LS (the last one emitted), looked up again only when the site changes
+// (the envelope emits each site for a run of consecutive queries).
+var<private> LS: i32 = -1;
+var<private> LL: u32 = 4294967295u;
 
 fn site_g(j: u32) -> i32 {
     let p = L.base + j * L.stride;
@@ -33,15 +37,19 @@ fn line_st(k: u32, v: i32) {
 fn emit(k: u32, s: i32, v: i32) {
     let p = L.base + k * L.stride;
     val_out_st(p, v);
-    var label: u32 = NONE;
-    if (s >= 0) {
-        let ps = L.base + u32(s) * L.stride;
-        if (P.first != 0u) {
-            label = ps;
-        } else {
-            label = lab_in_ld(ps);
+    if (s != LS) {
+        LS = s;
+        LL = NONE;
+        if (s >= 0) {
+            let ps = L.base + u32(s) * L.stride;
+            if (P.first != 0u) {
+                LL = ps;
+            } else {
+                LL = lab_in_ld(ps);
+            }
         }
     }
+    let label = LL;
     lab_out_st(p, label);
     if (P.mark != 0u && v < 0 && label != NONE) {
         let wi = 1u + (label >> 5u);

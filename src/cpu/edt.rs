@@ -2,8 +2,8 @@
 //! the nearest background voxel), then `edt_pass` along y and z (lower envelope of parabolas).
 //! CPU twins of `shaders/edt_first.wgsl` and `shaders/edt_pass.wgsl`.
 use super::envelope::{
-    envelope_line, line_count, line_of, load_tile, store_tile, tile_count, tile_of, Scale,
-    SharedMut, INF, TILE,
+    envelope_unit, line_count, line_of, load_tile, store_tile, tile_count, tile_of, SharedMut, INF,
+    TILE,
 };
 use crate::error::{Error, Result};
 use crate::volume::Grid;
@@ -98,7 +98,7 @@ pub fn edt_pass(d: [usize; 3], axis: usize, border: Border, inp: &[i32], out: &m
             for i in 0..w {
                 let g = &gin[i * n..(i + 1) * n];
                 let o = &mut gout[i * n..(i + 1) * n];
-                envelope_line(Scale::UNIT, n, |j| g[j], o, |_, _| {});
+                envelope_unit(g, o, |_, _| {});
                 if border == Border::Background {
                     for (k, v) in o.iter_mut().enumerate() {
                         let k = k as i32;

@@ -73,6 +73,8 @@ pub fn envelope_stack(
     stack: &mut [i32],
 ) -> usize {
     let mut nq: usize = 0;
+    // The top entry: site, start, value (valid when nq > 0), re-read only after a pop.
+    let (mut ts, mut tt, mut tg) = (0i32, 0i32, 0i32);
     for j in 0..n_in {
         let gj = g(j);
         if gj == INF {
@@ -80,10 +82,13 @@ pub fn envelope_stack(
         }
         let ju = j as i32;
         while nq > 0 {
-            let e = stack[nq - 1];
-            let (s, t) = (e & 0xFFFF, e >> 16);
-            if power(sc, t, ju, gj) <= power(sc, t, s, g(s as usize)) {
+            if power(sc, tt, ju, gj) <= power(sc, tt, ts, tg) {
                 nq -= 1;
+                if nq > 0 {
+                    let e = stack[nq - 1];
+                    (ts, tt) = (e & 0xFFFF, e >> 16);
+                    tg = g(ts as usize);
+                }
             } else {
                 break;
             }
@@ -91,12 +96,13 @@ pub fn envelope_stack(
         if nq == 0 {
             stack[0] = ju;
             nq = 1;
+            (ts, tt, tg) = (ju, 0, gj);
         } else {
-            let s = stack[nq - 1] & 0xFFFF;
-            let w = separator(sc, s, g(s as usize), ju, gj);
+            let w = separator(sc, ts, tg, ju, gj);
             if (w as usize) < n_out {
                 stack[nq] = ju | (w << 16);
                 nq += 1;
+                (ts, tt, tg) = (ju, w, gj);
             }
         }
     }
@@ -124,14 +130,87 @@ pub fn envelope_line(
         }
         return;
     }
+    // The current entry is re-read only when q moves (entry q − 1 < k is still intact).
     let mut q = nq - 1;
+    let e = out_v[q];
+    let (mut s, mut t) = (e & 0xFFFF, e >> 16);
+    let mut gs = g(s as usize);
     for k in (0..n_out).rev() {
-        let e = out_v[q];
-        let (s, t) = (e & 0xFFFF, e >> 16);
-        out_v[k] = power(sc, k as i32, s, g(s as usize));
+        out_v[k] = power(sc, k as i32, s, gs);
         emit(k, s);
         if k as i32 == t && q > 0 {
             q -= 1;
+            let e = out_v[q];
+            (s, t) = (e & 0xFFFF, e >> 16);
+            gs = g(s as usize);
+        }
+    }
+}
+
+/// [`envelope_line`] at [`Scale::UNIT`] with the sites in a slice (`g.len()` sites): the same
+/// two phases, the same stack (packed `s | t << 16` in `out_v`), the same integer arithmetic
+/// and comparisons, so the same values and winners bit for bit; only specialised so that the
+/// compiler sees plain loads instead of calls through a closure (the passes along one line of
+/// `edt_pass`, `power_pass`).
+#[inline]
+pub fn envelope_unit(g: &[i32], out_v: &mut [i32], mut emit: impl FnMut(usize, i32)) {
+    let n_out = out_v.len();
+    let stack = &mut *out_v;
+    let mut nq: usize = 0;
+    let (mut ts, mut tt, mut tg) = (0i32, 0i32, 0i32);
+    // Phase 1 (`envelope_stack` at unit scale).
+    for (j, &gj) in g.iter().enumerate() {
+        if gj == INF {
+            continue;
+        }
+        let ju = j as i32;
+        while nq > 0 {
+            let (dj, ds) = (tt - ju, tt - ts);
+            if dj * dj + gj <= ds * ds + tg {
+                nq -= 1;
+                if nq > 0 {
+                    let e = stack[nq - 1];
+                    (ts, tt) = (e & 0xFFFF, e >> 16);
+                    tg = g[ts as usize];
+                }
+            } else {
+                break;
+            }
+        }
+        if nq == 0 {
+            stack[0] = ju;
+            nq = 1;
+            (ts, tt, tg) = (ju, 0, gj);
+        } else {
+            let w = ceil_div(ju * ju - ts * ts + gj - tg, 2 * (ju - ts));
+            if (w as usize) < n_out {
+                stack[nq] = ju | (w << 16);
+                nq += 1;
+                (ts, tt, tg) = (ju, w, gj);
+            }
+        }
+    }
+    // Phase 2, as in `envelope_line`.
+    if nq == 0 {
+        for k in 0..n_out {
+            out_v[k] = INF;
+            emit(k, -1);
+        }
+        return;
+    }
+    let mut q = nq - 1;
+    let e = out_v[q];
+    let (mut s, mut t) = (e & 0xFFFF, e >> 16);
+    let mut gs = g[s as usize];
+    for k in (0..n_out).rev() {
+        let d = k as i32 - s;
+        out_v[k] = d * d + gs;
+        emit(k, s);
+        if k as i32 == t && q > 0 {
+            q -= 1;
+            let e = out_v[q];
+            (s, t) = (e & 0xFFFF, e >> 16);
+            gs = g[s as usize];
         }
     }
 }

@@ -1,8 +1,8 @@
 //! Separable power labeling over the DT² balls: label(q) = argmin_c |q − c|² − DT²(c), ties to
 //! the larger coordinate, in axis order x, y, z. CPU twin of `shaders/power_pass.wgsl`.
 use super::envelope::{
-    envelope_line, line_count, line_of, load_tile, store_tile, tile_count, tile_of, Scale,
-    SharedMut, INF, NONE, TILE,
+    envelope_unit, line_count, line_of, load_tile, store_tile, tile_count, tile_of, SharedMut, INF,
+    NONE, TILE,
 };
 use super::rdma::Ball;
 use rayon::prelude::*;
@@ -62,20 +62,16 @@ pub fn power_pass_marking(
     if axis == 0 {
         // The lines are contiguous: one at a time.
         (0..line_count(d, axis)).into_par_iter().for_each_init(
-            || (vec![0i32; n], vec![-1i32; n]),
-            |(buf, winners), l| {
+            || (vec![0i32; n], vec![0i32; n], vec![-1i32; n]),
+            |(g, buf, winners), l| {
                 let line = line_of(d, axis, l);
                 let at = |j: usize| line.base + j * line.stride;
-                let g = |j: usize| {
+                for (j, v) in g.iter_mut().enumerate() {
                     let p = at(j);
-                    if first {
-                        site(dt[p])
-                    } else {
-                        val_in[p]
-                    }
-                };
+                    *v = if first { site(dt[p]) } else { val_in[p] };
+                }
                 let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
-                envelope_line(Scale::UNIT, n, g, buf, |k, s| winners[k] = s);
+                envelope_unit(g, buf, |k, s| winners[k] = s);
                 for k in 0..n {
                     let s = winners[k];
                     let label = if s < 0 { NONE } else { lab(s as usize) };
@@ -123,15 +119,9 @@ pub fn power_pass_marking(
                         li[j]
                     }
                 };
-                envelope_line(
-                    Scale::UNIT,
-                    n,
-                    |j| g[j],
-                    vo,
-                    |k, s| {
-                        lo[k] = if s < 0 { NONE } else { lab(s as usize) };
-                    },
-                );
+                envelope_unit(g, vo, |k, s| {
+                    lo[k] = if s < 0 { NONE } else { lab(s as usize) };
+                });
                 for k in 0..n {
                     mark(vo[k], lo[k]);
                 }
