@@ -10,7 +10,6 @@ pub mod gpu;
 pub mod io;
 pub mod mesh;
 pub mod layout;
-pub mod mesh;
 pub mod shapes;
 pub mod spirv;
 pub mod tree;
