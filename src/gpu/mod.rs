@@ -7,6 +7,7 @@
 //! - [`backend`]: [`GpuBackend`], the [`crate::backend::Backend`] implementation.
 pub mod backend;
 pub mod device;
+pub mod interop;
 pub mod kernels;
 
 pub use backend::{DevBuf, GpuBackend, GpuField, GpuLabels, StageTime};
