@@ -151,6 +151,17 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Plot a tree's spheres per level and error per level as an SVG.
+    Plot {
+        /// The tree JSON written by `hdma build`.
+        tree: PathBuf,
+        /// Output SVG.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Replace the output file if it exists.
+        #[arg(long)]
+        force: bool,
+    },
     /// Check a sphere-tree against its input: coverage (G1), nesting (G2), exact leaves (G3).
     Verify {
         /// The tree JSON written by `hdma build`.
@@ -256,6 +267,9 @@ fn run(cli: Cli) -> Result<i32> {
     });
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
+    }
+    if let Command::Plot { tree, out, force } = &command {
+        return plot_cmd(tree, out, *force);
     }
     if let Command::Shaders { spirv, force } = &command {
         for p in hdma::spirv::write_spirv(spirv, *force)? {
@@ -513,7 +527,10 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             Ok(if failed.is_empty() { 0 } else { 1 })
         }
-        Command::Verify { .. } | Command::Bench { .. } | Command::Shaders { .. } => {
+        Command::Verify { .. }
+        | Command::Bench { .. }
+        | Command::Shaders { .. }
+        | Command::Plot { .. } => {
             unreachable!("handled before the backend is chosen")
         }
     }
@@ -782,13 +799,10 @@ fn write_output(
         .unwrap_or_else(|| "object".into());
     let name = name.strip_suffix(".flat").unwrap_or(&name).to_string();
     match format {
-        Format::Json => write_atomic(path, force, |w| {
-            serde_json::to_writer(&mut *w, tree).map_err(|e| hdma::Error::Format {
-                path: path.to_path_buf(),
-                msg: e.to_string(),
-            })?;
-            w.write_all(b"\n").map_err(|e| hdma::Error::io(path, e))
-        })?,
+        Format::Json => {
+            let placed = (*world != export::World::default()).then_some(world);
+            write_atomic(path, force, |w| export::write_tree_json(w, path, tree, placed))?
+        }
         Format::Sph => {
             let Some(t) = sph else {
                 bail!("internal: the .sph tree was not prepared");
@@ -861,4 +875,21 @@ fn load_build(
     }
     let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
     Ok((grid, name, path, None))
+}
+
+fn plot_cmd(tree_path: &Path, out: &Path, force: bool) -> Result<i32> {
+    let tree = hdma::verify::read_tree(tree_path)?;
+    if same_file(out, tree_path) {
+        bail!("{}: the output would overwrite the input; choose another --out", out.display());
+    }
+    let title = tree_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let svg = hdma::export::plot::plot_svg(&tree, &title);
+    write_atomic(out, force, |w| {
+        w.write_all(svg.as_bytes()).map_err(|e| hdma::Error::io(out, e))
+    })?;
+    println!("wrote {}", out.display());
+    Ok(0)
 }

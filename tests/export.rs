@@ -523,3 +523,53 @@ fn cli_build_formats() {
     ]);
     assert!(!o.status.success());
 }
+
+#[test]
+fn plot_svg_and_world_fields() {
+    let (_, tree) = tree_of("balls:40", Algorithm::Extended);
+    let svg = export::plot::plot_svg(&tree, "balls <40>");
+    assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
+    assert_eq!(svg.matches("<polyline").count(), 2);
+    assert_eq!(svg.matches("<circle").count(), 2 * tree.levels.len());
+    assert!(svg.contains("balls &lt;40&gt;"));
+    assert!(!svg.contains("NaN"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("t.json");
+    let w = World {
+        origin: [1.0, 2.0, -3.0],
+        voxel_size: 0.5,
+    };
+    let mut buf = Vec::new();
+    export::write_tree_json(&mut buf, &p, &tree, Some(&w)).unwrap();
+    std::fs::write(&p, &buf).unwrap();
+    assert_eq!(export::read_world(&p).unwrap(), w);
+    // The plain schema still reads (verify ignores the extra fields).
+    let back = hdma::verify::read_tree(&p).unwrap();
+    assert_eq!(back.levels.len(), tree.levels.len());
+    assert_eq!(back.object_voxels, tree.object_voxels);
+    let mut buf = Vec::new();
+    export::write_tree_json(&mut buf, &p, &tree, None).unwrap();
+    std::fs::write(&p, &buf).unwrap();
+    assert_eq!(export::read_world(&p).unwrap(), World::default());
+    assert!(!String::from_utf8(buf).unwrap().contains("voxel_size"));
+
+    // hdma plot
+    let svg_path = dir.path().join("curves.svg");
+    let o = hdma(&[
+        "plot",
+        p.to_str().unwrap(),
+        "--out",
+        svg_path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read_to_string(&svg_path).unwrap().contains("<svg"));
+    let o = hdma(&[
+        "plot",
+        p.to_str().unwrap(),
+        "--out",
+        p.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(!o.status.success());
+}

@@ -719,6 +719,9 @@ fn cli_builds_and_verifies_meshes() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let r = hdma(&["verify", "--backend", "cpu", o, i, "--resolution", "20"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stdout));
+    // The tree file records the mesh placement (voxel 2 = 40 / 20).
+    let w = export::read_world(&out).unwrap();
+    assert!((w.voxel_size - 2.0).abs() < 1e-12, "{w:?}");
     // Leaves in mesh units: inside the frame's box (x ∈ [5, 45], z ∈ [−3, 17]).
     let fl = export::flat::read_flat(&dir.path().join("frame.flat.json")).unwrap();
     assert!(!fl.is_empty());

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 pub mod flat;
 pub mod obj;
+pub mod plot;
 pub mod sph;
 pub mod urdf;
 
@@ -191,4 +192,57 @@ pub fn sanitize_name(name: &str) -> String {
 /// Maps a write error on `path` to the crate's error.
 pub(crate) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::io(path, e)
+}
+
+/// A tree with its world placement, as written to JSON: the tree's fields, then `origin` and
+/// `voxel_size` (readers of the plain schema, `hdma verify` included, ignore them).
+#[derive(serde::Serialize)]
+struct TreeWithWorld<'a> {
+    #[serde(flatten)]
+    tree: &'a SphereTree,
+    origin: [f64; 3],
+    voxel_size: f64,
+}
+
+/// The optional placement fields of a tree file.
+#[derive(serde::Deserialize)]
+struct WorldFields {
+    origin: Option<[f64; 3]>,
+    voxel_size: Option<f64>,
+}
+
+/// Writes `tree` as hdma's JSON (one line and a newline), with top-level `origin` and
+/// `voxel_size` fields when `world` is given.
+pub fn write_tree_json(
+    w: &mut dyn std::io::Write,
+    path: &Path,
+    tree: &SphereTree,
+    world: Option<&World>,
+) -> Result<()> {
+    let r = match world {
+        Some(wd) => serde_json::to_writer(
+            &mut *w,
+            &TreeWithWorld {
+                tree,
+                origin: wd.origin,
+                voxel_size: wd.voxel_size,
+            },
+        ),
+        None => serde_json::to_writer(&mut *w, tree),
+    };
+    r.map_err(|e| Error::format(path, e.to_string()))?;
+    w.write_all(b"\n").map_err(io_err(path))
+}
+
+/// The placement a tree file records (`origin`, `voxel_size`), the identity when absent.
+pub fn read_world(path: &Path) -> Result<World> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let f: WorldFields =
+        serde_json::from_slice(&bytes).map_err(|e| Error::format(path, e.to_string()))?;
+    let w = World {
+        origin: f.origin.unwrap_or([0.0; 3]),
+        voxel_size: f.voxel_size.unwrap_or(1.0),
+    };
+    w.check().map_err(|e| Error::format(path, e.to_string()))?;
+    Ok(w)
 }
