@@ -9,6 +9,7 @@ pub mod export;
 pub mod gpu;
 pub mod io;
 pub mod mesh;
+pub mod render;
 pub mod layout;
 pub mod shapes;
 pub mod spirv;
