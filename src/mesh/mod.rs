@@ -86,9 +86,19 @@ pub fn load_mesh(
     warn: &mut dyn FnMut(&str),
 ) -> Result<Voxelized> {
     let m = read_mesh(path)?;
-    voxelize(&m, opts, warn).map_err(|e| match e {
+    let v = voxelize(&m, opts, warn).map_err(|e| match e {
         Error::Invalid(msg) | Error::Format { msg, .. } => Error::format(path, msg),
         Error::Dims { dims, msg } => Error::format(path, format!("grid {dims:?}: {msg}")),
         e => e,
-    })
+    })?;
+    if v.grid.count() == 0 {
+        return Err(Error::format(
+            path,
+            format!(
+                "the mesh encloses no voxel centre at voxel size {} (a flat or open surface? try --conservative or a finer --resolution)",
+                v.world.voxel_size
+            ),
+        ));
+    }
+    Ok(v)
 }

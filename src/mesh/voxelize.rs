@@ -1,14 +1,19 @@
 //! Solid voxelization of triangle meshes.
 //!
 //! The grid covers the mesh's bounding box plus a one-voxel margin; voxel `i` has its centre
-//! at `origin + voxel_size · i`. A voxel is inside when its centre is: the parity of the
-//! crossings of a ray along +x through the row of centres (their signed count, non-zero
-//! winding, when the mesh is closed and consistently oriented, so overlapping parts stay
-//! inside) (exact tie-breaking on shared
-//! edges and vertices: a point on an edge counts for the triangle that a fixed infinitesimal
-//! shift of the point enters, so a watertight mesh is crossed once per sheet). A mesh that is
-//! not watertight (edges with an odd number of triangles) gets a majority vote of the
-//! parities along x, y and z. `conservative` adds every voxel whose cube touches a triangle.
+//! at `origin + voxel_size · i`. A voxel is inside when its centre is, decided along a ray
+//! along +x through each row of centres:
+//! - closed, consistently oriented meshes: the signed count of crossings (non-zero winding),
+//!   which is the ray parity for a simple closed surface and keeps the overlaps of a union of
+//!   closed parts (e.g. capsules) inside;
+//! - other closed meshes: the parity of the crossings;
+//! - meshes that are not watertight (edges used by an odd number of triangles): a majority
+//!   vote of the parities along x, y and z, with a warning.
+//!
+//! Ties are exact: a centre on an edge or vertex of the projection counts for the triangle
+//! that a fixed infinitesimal shift of the centre enters (edge functions computed with a
+//! canonical endpoint order), so a watertight mesh is crossed exactly once per sheet.
+//! `conservative` adds every voxel whose closed cube touches a triangle (separating axes).
 use super::Mesh;
 use crate::error::{Error, Result};
 use crate::export::World;
