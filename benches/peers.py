@@ -105,12 +105,12 @@ def worker(args):
         version = scipy.__version__
     times = []
     out = None
-    for i in range(args.runs + 1):  # one warm-up
+    for i in range(args.peer_warmup + args.runs):
         out = None
         t = time.perf_counter()
         out = run()
         dt = time.perf_counter() - t
-        if i > 0:
+        if i >= args.peer_warmup:
             times.append(dt)
     if args.worker == "scipy":
         dt2 = np.rint(out[1:-1, 1:-1, 1:-1] ** 2)
@@ -230,6 +230,10 @@ def main():
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--large-runs", type=int, default=1)
     ap.add_argument("--large-voxels", type=int, default=1 << 27)
+    ap.add_argument("--large-warmup", type=int, default=1,
+                    help="warm-up builds (hdma) and calls (peers) of large inputs")
+    ap.add_argument("--large-stage-runs", type=int, default=None,
+                    help="rounds of large inputs that also time each stage (default: all)")
     ap.add_argument("--threshold", type=int, default=0)
     ap.add_argument("--out", default="target/peers/results.json")
     ap.add_argument("--skip-hdma-bench", action="store_true", help="peers only")
@@ -237,6 +241,7 @@ def main():
     ap.add_argument("--input", help=argparse.SUPPRESS)
     ap.add_argument("--hdma-gpu", help=argparse.SUPPRESS)
     ap.add_argument("--hdma-cpu", help=argparse.SUPPRESS)
+    ap.add_argument("--peer-warmup", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         return worker(args)
@@ -261,11 +266,18 @@ def main():
         name = os.path.basename(path)
         x, y, z = vol_dims(path)
         voxels = x * y * z
-        runs = args.large_runs if voxels >= args.large_voxels else args.runs
-        entry = {"name": name, "path": path, "dims": [x, y, z], "voxels": voxels, "runs": runs}
+        large = voxels >= args.large_voxels
+        runs = args.large_runs if large else args.runs
+        extra = []
+        if large:
+            extra += ["--warmup", str(args.large_warmup)]
+            if args.large_stage_runs is not None:
+                extra += ["--stage-runs", str(args.large_stage_runs)]
+        entry = {"name": name, "path": path, "dims": [x, y, z], "voxels": voxels, "runs": runs,
+                 "hdma_bench_extra_args": extra}
         log(f"=== {name} {x}x{y}x{z}, {runs} run(s)")
         if not args.skip_hdma_bench:
-            rep = run_json([args.hdma, "bench", "--json", "--runs", str(runs), "--threshold", str(args.threshold), path])
+            rep = run_json([args.hdma, "bench", "--json", "--runs", str(runs), "--threshold", str(args.threshold)] + extra + [path])
             entry["hdma"] = rep["inputs"][0] if rep else None
             if rep:
                 results["config"] = rep["config"]
@@ -285,7 +297,8 @@ def main():
                 env.pop("OPENBLAS_CORETYPE", None)
                 env.pop("OPENBLAS_L2_SIZE", None)
             cmd = [sys.executable, os.path.abspath(__file__), "--worker", tool, "--input", path,
-                   "--runs", str(runs), "--threshold", str(args.threshold)]
+                   "--runs", str(runs), "--threshold", str(args.threshold),
+                   "--peer-warmup", str(args.large_warmup if large else 1)]
             if outs["gpu"]:
                 cmd += ["--hdma-gpu", outs["gpu"]]
             if outs["cpu"]:
@@ -358,7 +371,7 @@ def render(res):
         ("first build (warm-up)", lambda e, r: fmt(r["warmup_s"][0] if r.get("warmup_s") else None)),
         ("**whole extended build**", lambda e, r: "**" + cell(r["build"]) + "**"),
         ("voxels per second", lambda e, r: f"{r['voxels_per_s'] / 1e6:.1f} M/s"),
-        ("instrumented build (gpu: profiled)", lambda e, r: cell(r["instrumented_build"])),
+        ("instrumented build (gpu: profiled)", lambda e, r: cell(r.get("instrumented_build"))),
     ]
     keys = [
         ("edt_finest", "EDT, finest level"),
@@ -372,7 +385,7 @@ def render(res):
         ("reconstruction", "reconstruction (union of grown balls), all levels"),
         ("extension", "extension (incl. reconstruction)"),
         ("error", "error (Hamming), all levels"),
-        ("read_back", "read-back of one per-voxel u32 array"),
+        ("read_back", "read-back of the finest field (gpu: 4 B/voxel)"),
         ("upload", "upload (host staging)"),
     ]
     for k, label in keys:

@@ -3,7 +3,7 @@
 # scipy.ndimage.distance_transform_edt against `hdma bench` (gpu and cpu), with an exactness
 # cross-check of the DT² against `hdma edt` and the memory-bandwidth floor of the EDT.
 #
-#   benches/peers.sh [--runs N] [--large-runs M] [VOL ...]
+#   benches/peers.sh [--runs N] [--large-runs M] [--large-warmup W] [--large-stage-runs S] [VOL ...]
 #
 # Without volumes: bunny-64/128/256/512 from ../shared/data/volgallery. Volumes of 512³ voxels
 # or more get --large-runs runs (default 1). Creates a virtualenv under target/peers-venv
@@ -26,7 +26,7 @@ opts=()
 vols=()
 while [ $# -gt 0 ]; do
     case "$1" in
-        --runs|--large-runs|--large-voxels|--threshold|--out) opts+=("$1" "$2"); shift 2 ;;
+        --runs|--large-runs|--large-voxels|--large-warmup|--large-stage-runs|--threshold|--out) opts+=("$1" "$2"); shift 2 ;;
         --skip-hdma-bench) opts+=("$1"); shift ;;
         *) vols+=("$1"); shift ;;
     esac

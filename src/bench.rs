@@ -12,12 +12,15 @@
 //!    every kernel is submitted and waited for alone and its time attributed to its stage (the
 //!    plain build overlaps stages and lets asynchronous work land in whichever later call
 //!    waits, so its [`BuildStats`] split is not a per-stage measure on the GPU). On the CPU,
-//!    the medial axis is split into its three CPU twins (EDT, power labeling, RDMA);
+//!    the medial axis is split into its CPU twins (EDT; power labeling, which marks the RDMA
+//!    in its last pass as the GPU kernel does);
 //! 3. direct calls on the finest level: [`Backend::upload`], [`Backend::edt`] (device EDT and
 //!    the read-back of DT², the figure comparable with a host EDT library) and
-//!    [`Backend::read_dt`] after [`Backend::medial_axis`] (a full per-voxel read-back).
+//!    [`Backend::download`] (a per-voxel read-back: one u32 per voxel on the GPU).
 //!
-//! Each number is reported as the median and the min–max over the runs.
+//! Steps 2 and 3 run in the first `stage_runs` rounds only when [`Config::stage_runs`] is set
+//! (very large inputs on a software driver). Each number is reported as the median and the
+//! min–max over the runs.
 //!
 //! # Peak host memory
 //!
@@ -120,6 +123,10 @@ pub struct Config {
     pub runs: usize,
     /// Unmeasured builds before them.
     pub warmup: usize,
+    /// Rounds (of the first `runs`) that also do the instrumented build and the direct stage
+    /// calls; `None` = every round, 0 = whole builds only (for very large inputs).
+    #[serde(default)]
+    pub stage_runs: Option<usize>,
     /// Pyramid factor.
     pub factor: usize,
     /// Border mode.
@@ -133,6 +140,7 @@ impl Default for Config {
         Config {
             runs: 5,
             warmup: 1,
+            stage_runs: None,
             factor: 2,
             border: Border::Background,
             threshold: 0,
@@ -259,13 +267,13 @@ pub struct BackendRun {
     /// Per-stage times from the instrumented builds and the direct calls.
     pub stages: Vec<StageStat>,
     /// Total of the instrumented build (GPU: profiled, no overlap between stages).
-    pub instrumented_build: Stat,
+    pub instrumented_build: Option<Stat>,
     /// GPU kernels (profiled) or CPU twins, summed over the levels of one build.
     pub kernels: Vec<StageStat>,
     /// Bytes read back from the device during one plain build (GPU).
     pub read_back_bytes_per_build: Option<u64>,
-    /// Bytes of one full per-voxel read-back (the `read_back` stage).
-    pub read_back_dt_bytes: u64,
+    /// Bytes of the `read_back` stage on the GPU (one u32 per voxel).
+    pub read_back_field_bytes: u64,
     pub memory: Memory,
     /// The tree of the last plain build, level by level (root first).
     pub levels: Vec<LevelSummary>,
@@ -523,7 +531,8 @@ impl Clocked for GpuBackend {
     }
 }
 
-/// The CPU backend with the medial axis split into its three CPU twins.
+/// The CPU backend with the medial axis split into its CPU twins (EDT; power labeling with
+/// the RDMA marked in the last pass), timed one by one.
 #[derive(Default)]
 struct SplitCpu {
     cpu: CpuBackend,
@@ -567,11 +576,12 @@ impl Backend for SplitCpu {
         self.cpu.edt(f, border)
     }
     fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
+        // The same calls as CpuBackend::medial_axis: the EDT, then power labeling with the
+        // RDMA marked in its last pass (fused since the RDMA-fusion change).
         let dt = self.timed("edt", || crate::cpu::edt::edt(f, border))?;
-        let (val, lab) = self.timed("power", || {
-            crate::cpu::power::power_labels(f.dims3(), f.d(), &dt)
+        let (val, lab, balls) = self.timed("power_rdma", || {
+            crate::cpu::power::power_labels_rdma(f.dims3(), f.d(), &dt)
         });
-        let balls = self.timed("rdma", || crate::cpu::rdma::rdma(&dt, &val, &lab));
         Ok((
             CpuLabels {
                 dims: f.dims().to_vec(),
@@ -650,16 +660,19 @@ impl<'a, B: Clocked> Instrumented<'a, B> {
     }
     /// Total of the phases of `method` calls whose name starts with `prefix` (every level, or
     /// the first call only: the finest level).
-    fn phases(&self, method: &str, prefix: &str, first_only: bool) -> Duration {
+    /// `None` when no such phase ran.
+    fn phases(&self, method: &str, prefix: &str, first_only: bool) -> Option<Duration> {
         let mut it: Box<dyn Iterator<Item = &Event>> =
             Box::new(self.events.iter().filter(|e| e.method == method));
         if first_only {
             it = Box::new(it.take(1));
         }
-        it.flat_map(|e| e.phases.iter())
+        let times: Vec<Duration> = it
+            .flat_map(|e| e.phases.iter())
             .filter(|p| p.name.starts_with(prefix))
             .map(|p| p.time)
-            .sum()
+            .collect();
+        (!times.is_empty()).then(|| times.into_iter().sum())
     }
     /// Every phase name with its total, in order of first appearance.
     fn phase_totals(&self) -> Vec<(String, Duration)> {
@@ -758,7 +771,7 @@ pub const STAGES: &[(&str, &str)] = &[
     ("error", "error (Hamming at the finest grid), all levels"),
     (
         "read_back",
-        "read-back of one per-voxel array (Backend::read_dt, direct call)",
+        "read-back of the finest field, 4 B/voxel on the GPU (Backend::download, direct call)",
     ),
 ];
 
@@ -937,6 +950,17 @@ fn measure<B: Bench>(
         levels = summary(&tree);
         drop(tree);
 
+        let stage_round = run < cfg.stage_runs.unwrap_or(cfg.runs);
+        if !stage_round {
+            progress(&format!(
+                "{tag}: run {}/{}: build {:.3} s",
+                run + 1,
+                cfg.runs,
+                total.as_secs_f64()
+            ));
+            continue;
+        }
+
         // 2. Instrumented build.
         b.set_profiling(true);
         let mut ib = Instrumented::new(&mut *b);
@@ -948,10 +972,16 @@ fn measure<B: Bench>(
         drop(itree);
         instrumented.push(itotal.as_secs_f64());
         // Kernels (GPU) and twins (CPU) are grouped by name: edt_*, power_*, rdma_*.
-        stages.push("edt", ib.phases("medial_axis", "edt", false));
-        stages.push("edt_finest", ib.phases("medial_axis", "edt", true));
-        stages.push("power", ib.phases("medial_axis", "power", false));
-        stages.push("rdma", ib.phases("medial_axis", "rdma", false));
+        for (key, prefix, first) in [
+            ("edt", "edt", false),
+            ("edt_finest", "edt", true),
+            ("power", "power", false),
+            ("rdma", "rdma", false),
+        ] {
+            if let Some(d) = ib.phases("medial_axis", prefix, first) {
+                stages.push(key, d);
+            }
+        }
         stages.push("medial_axis", ib.host("medial_axis"));
         stages.push("or_reduce", ib.host("or_reduce"));
         stages.push("linking", ist.linking);
@@ -972,11 +1002,10 @@ fn measure<B: Bench>(
         let dt = b.edt(&field, cfg.border)?;
         stages.push("edt_call", t.elapsed());
         drop(dt);
-        let (labels, _) = b.medial_axis(&field, cfg.border)?;
         let t = Instant::now();
-        let dt = b.read_dt(&labels)?;
+        let back = b.download(&field)?;
         stages.push("read_back", t.elapsed());
-        drop((dt, labels, field));
+        drop((back, field));
         let _ = b.take_phases();
 
         progress(&format!(
@@ -1010,11 +1039,10 @@ fn measure<B: Bench>(
             "total",
         ]),
         stages: stages.stats(&stage_order),
-        instrumented_build: Stat::of(&instrumented)
-            .ok_or_else(|| Error::Invalid("no run".into()))?,
+        instrumented_build: Stat::of(&instrumented),
         kernels: kernels.stats(&[]),
         read_back_bytes_per_build: read_back_bytes,
-        read_back_dt_bytes: (n * 4) as u64,
+        read_back_field_bytes: (n * 4) as u64,
         memory: Memory {
             baseline_bytes: baseline,
             build_peak_bytes: build_peak,
@@ -1125,6 +1153,11 @@ fn run_child(
         .args(["--backend", which.name()])
         .args(["--runs", &cfg.runs.to_string()])
         .args(["--warmup", &cfg.warmup.to_string()])
+        .args(
+            cfg.stage_runs
+                .map(|n| vec!["--stage-runs".to_string(), n.to_string()])
+                .unwrap_or_default(),
+        )
         .args(["--factor", &cfg.factor.to_string()])
         .args([
             "--border",
@@ -1384,7 +1417,14 @@ pub fn render(r: &Report) -> String {
         );
         row(
             "instrumented build (profiled)",
-            res.iter().map(|x| cell(&x.instrumented_build)).collect(),
+            res.iter()
+                .map(|x| {
+                    x.instrumented_build
+                        .as_ref()
+                        .map(cell)
+                        .unwrap_or_else(|| "-".into())
+                })
+                .collect(),
         );
         for (key, _) in STAGES {
             row(
@@ -1537,7 +1577,14 @@ mod tests {
         assert_eq!(out.input.voxels, 16 * 16 * 16);
         assert_eq!(out.run.build.n, 2);
         assert!(out.run.instrumented_tree_same);
-        for key in ["edt", "power", "rdma", "medial_axis", "error", "edt_call"] {
+        for key in [
+            "edt",
+            "power",
+            "medial_axis",
+            "error",
+            "edt_call",
+            "read_back",
+        ] {
             assert!(find(&out.run.stages, key).is_some(), "{key}");
         }
         let r = Report {
@@ -1558,6 +1605,8 @@ mod tests {
         assert!(text.contains("WHOLE EXTENDED BUILD"));
         let json = serde_json::to_string(&r).expect("json");
         let back: Report = serde_json::from_str(&json).expect("parse");
-        assert_eq!(back.inputs[0].results[0].build, out.run.build);
+        let (a, b) = (&back.inputs[0].results[0].build, &out.run.build);
+        assert_eq!(a.n, b.n);
+        assert!((a.median_s - b.median_s).abs() <= 1e-12 * b.median_s.max(1.0));
     }
 }

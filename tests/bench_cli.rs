@@ -35,7 +35,6 @@ fn bench_json_report() {
             "edt_finest",
             "edt_call",
             "power",
-            "rdma",
             "or_reduce",
             "error",
         ] {
