@@ -13,6 +13,8 @@ var<private> L: Line;
 // (the envelope emits each site for a run of consecutive queries).
 var<private> LS: i32 = -1;
 var<private> LL: u32 = 4294967295u;
+// The label this line marked last: not tested again until another one is marked.
+var<private> LM: u32 = 4294967295u;
 
 fn site_g(j: u32) -> i32 {
     let p = L.base + j * L.stride;
@@ -51,7 +53,8 @@ fn emit(k: u32, s: i32, v: i32) {
     }
     let label = LL;
     lab_out_st(p, label);
-    if (P.mark != 0u && v < 0 && label != NONE) {
+    if (P.mark != 0u && v < 0 && label != NONE && label != LM) {
+        LM = label;
         let wi = 1u + (label >> 5u);
         let bit = 1u << (label & 31u);
         if ((atomicLoad(&rdma[wi]) & bit) == 0u) {

@@ -27,7 +27,8 @@ pub fn power_pass(
 
 /// [`power_pass`] that, when `marks` is given (the last pass), also marks the RDMA: bit
 /// `c & 31` of word `c >> 5` is set for every site `c` that labels a voxel with a negative
-/// power (as `rdma_mark`, fused; `shaders/power_pass.wgsl` with `P.mark`).
+/// power (as `rdma_mark`, fused; `shaders/power_pass.wgsl` with `P.mark`). Along a line, a
+/// label just marked is not tested again until another one has been marked (as the kernel).
 ///
 /// Each line is the kernel's `main` (one envelope per line, same loops and values; the
 /// winner's label is looked up when the envelope emits it, as the kernel's `emit`). Along y
@@ -72,10 +73,14 @@ pub fn power_pass_marking(
                 }
                 let lab = |j: usize| if first { at(j) as u32 } else { lab_in[at(j)] };
                 envelope_unit(g, buf, |k, s| winners[k] = s);
+                let mut last = NONE;
                 for k in 0..n {
                     let s = winners[k];
                     let label = if s < 0 { NONE } else { lab(s as usize) };
-                    mark(buf[k], label);
+                    if label != last && buf[k] < 0 {
+                        mark(buf[k], label);
+                        last = label;
+                    }
                     // SAFETY: lines are disjoint.
                     unsafe {
                         vp.write(at(k), buf[k]);
@@ -122,8 +127,14 @@ pub fn power_pass_marking(
                 envelope_unit(g, vo, |k, s| {
                     lo[k] = if s < 0 { NONE } else { lab(s as usize) };
                 });
-                for k in 0..n {
-                    mark(vo[k], lo[k]);
+                if marks.is_some() {
+                    let mut last = NONE;
+                    for k in 0..n {
+                        if lo[k] != last && vo[k] < 0 {
+                            mark(vo[k], lo[k]);
+                            last = lo[k];
+                        }
+                    }
                 }
             }
             // SAFETY: tiles are disjoint.
