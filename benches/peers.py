@@ -256,6 +256,9 @@ def main():
     bw = run_json([args.hdma, "bench", "--bandwidth", "--json"])
     results["bandwidth"] = bw["bandwidth"] if bw else None
     results["machine"] = bw["machine"] if bw else None
+    # The same test over 1 GiB buffers, far beyond any cache, for comparison.
+    bw1g = run_json([args.hdma, "bench", "--bandwidth", "--bandwidth-mib", "1024", "--json"])
+    results["bandwidth_1gib"] = bw1g["bandwidth"] if bw1g else None
     results["numpy_copy_gbs"] = numpy_bandwidth()
     log(f"numpy copy: {results['numpy_copy_gbs']:.2f} GB/s")
     if results["bandwidth"]:
@@ -347,57 +350,77 @@ def render(res):
             f"{res.get('numpy_copy_gbs', 0):.2f} GB/s (single thread). EDT floor = 24 B/voxel at the best of these, {res['floor_gbs']:.2f} GB/s "
             f"(single-thread floor at {max(bw['best_1t_gbs'], res.get('numpy_copy_gbs', 0)):.2f} GB/s)."
         )
+    b1 = res.get("bandwidth_1gib")
+    if b1:
+        w(
+            f"Same test over 2 × 1 GiB: copy {b1['copy_all_gbs']:.2f} GB/s ({b1['copy_1t_gbs']:.2f} single thread), "
+            f"stream {b1['stream_all_gbs']:.2f} GB/s ({b1['stream_1t_gbs']:.2f} single thread)."
+        )
     w("")
 
-    # Our stages.
-    w("### hdma stages (median (min–max) over the runs)")
-    w("")
-    hdr = ["stage"]
-    cols = []
-    for e in res["inputs"]:
-        h = e.get("hdma")
-        if not h:
-            continue
-        for b in ("gpu", "cpu"):
-            r = by_backend(h, b)
-            if r:
-                hdr.append(f"{e['name']} {b} ({e['runs']} run{'s' if e['runs'] > 1 else ''})")
-                cols.append((e, r))
-    w("| " + " | ".join(hdr) + " |")
-    w("|" + "---|" * len(hdr))
+    # Our stages: one table per backend, one column per input.
+    keys = [
+        ("edt_finest", "EDT, finest level"),
+        ("edt_call", "EDT call incl. DT² read-back, finest level"),
+        ("edt", "EDT, all levels"),
+        ("power", "power labeling incl. fused RDMA marking, all levels"),
+        ("rdma", "separate RDMA kernels (overflow compaction only)"),
+        ("medial_axis", "medial axis (EDT + power/RDMA + ball list to host), all levels"),
+        ("or_reduce", "OR reduction, all levels"),
+        ("linking", "linking"),
+        ("reconstruction", "reconstruction (union of grown balls), all levels"),
+        ("extension", "extension (radius growth + reconstruction)"),
+        ("error", "error (Hamming at the finest grid), all levels"),
+        ("read_back", "read-back of the finest field (gpu: 4 B/voxel)"),
+        ("upload", "upload of the finest grid (host side)"),
+    ]
     rows = [
         ("device creation (once per process)", lambda e, r: fmt(r.get("device_creation_s"))),
         ("pipeline compilation (once per process)", lambda e, r: fmt(r.get("pipeline_compilation_s"))),
         ("first build (warm-up)", lambda e, r: fmt(r["warmup_s"][0] if r.get("warmup_s") else None)),
         ("**whole extended build**", lambda e, r: "**" + cell(r["build"]) + "**"),
-        ("voxels per second", lambda e, r: f"{r['voxels_per_s'] / 1e6:.1f} M/s"),
-        ("instrumented build (gpu: profiled)", lambda e, r: cell(r.get("instrumented_build"))),
-    ]
-    keys = [
-        ("edt_finest", "EDT, finest level"),
-        ("edt_call", "EDT call incl. DT² read-back (finest)"),
-        ("edt", "EDT, all levels"),
-        ("power", "power labeling, all levels"),
-        ("rdma", "RDMA, all levels"),
-        ("medial_axis", "medial axis (EDT+power+RDMA+ball list), all levels"),
-        ("or_reduce", "OR reduction, all levels"),
-        ("linking", "linking"),
-        ("reconstruction", "reconstruction (union of grown balls), all levels"),
-        ("extension", "extension (incl. reconstruction)"),
-        ("error", "error (Hamming), all levels"),
-        ("read_back", "read-back of the finest field (gpu: 4 B/voxel)"),
-        ("upload", "upload (host staging)"),
+        ("voxels per second (grid voxels / median build)", lambda e, r: f"{r['voxels_per_s'] / 1e6:.2f} M/s"),
+        ("instrumented build (gpu: profiled, stages serialised)", lambda e, r: cell(r.get("instrumented_build"))),
     ]
     for k, label in keys:
         rows.append((label, (lambda k: lambda e, r: cell(stage(r, k)))(k)))
-    rows.append(
-        ("peak host memory, one build", lambda e, r: f"{(r['memory']['build_peak_bytes'] or r['memory']['process_peak_bytes']) / 2**20:.0f} MiB = {r['memory']['peak_bytes_per_voxel']:.1f} B/voxel")
-    )
-    rows.append(("  of which added by the build (peak − resident before)", lambda e, r: "–" if r["memory"].get("added_bytes_per_voxel") is None else f"{r['memory']['added_bytes_per_voxel']:.1f} B/voxel"))
-    rows.append(("read-back per build", lambda e, r: "–" if r.get("read_back_bytes_per_build") is None else f"{r['read_back_bytes_per_build'] / 2**20:.2f} MiB"))
-    for label, f in rows:
-        w("| " + " | ".join([label] + [f(e, r) for e, r in cols]) + " |")
-    w("")
+    rows.append(("peak host memory, one build", lambda e, r: f"{(r['memory']['build_peak_bytes'] or r['memory']['process_peak_bytes']) / 2**20:.0f} MiB = {r['memory']['peak_bytes_per_voxel']:.1f} B/voxel"))
+    rows.append(("… of which added by the build (peak − resident before)", lambda e, r: "–" if r["memory"].get("added_bytes_per_voxel") is None else f"{r['memory']['added_bytes_per_voxel']:.1f} B/voxel"))
+    rows.append(("bytes read back from the device per build", lambda e, r: "–" if r.get("read_back_bytes_per_build") is None else f"{r['read_back_bytes_per_build'] / 2**20:.2f} MiB"))
+    for b in ("gpu", "cpu"):
+        cols = []
+        for e in res["inputs"]:
+            r = by_backend(e["hdma"], b) if e.get("hdma") else None
+            if r:
+                cols.append((e, r))
+        if not cols:
+            continue
+        w(f"### hdma, {b} backend (median (min–max) over the runs)")
+        w("")
+        hdr = ["stage"] + [f"{e['name']} ({e['runs']} run{'s' if e['runs'] > 1 else ''})" for e, _ in cols]
+        w("| " + " | ".join(hdr) + " |")
+        w("|" + "---|" * len(hdr))
+        for label, f in rows:
+            w("| " + " | ".join([label] + [f(e, r) for e, r in cols]) + " |")
+        w("")
+        # Kernels (gpu, profiled) or CPU twins, summed over the levels.
+        names = []
+        for _, r in cols:
+            for k in r.get("kernels", []):
+                if k["key"] not in names:
+                    names.append(k["key"])
+        if names:
+            w(f"{'GPU kernels (profiled: each submitted and waited for alone)' if b == 'gpu' else 'CPU twins'}, summed over the levels of one build:")
+            w("")
+            w("| " + " | ".join(["kernel"] + [e["name"] for e, _ in cols]) + " |")
+            w("|" + "---|" * (len(cols) + 1))
+            for n in names:
+                cells = []
+                for _, r in cols:
+                    st = next((k["stat"] for k in r.get("kernels", []) if k["key"] == n), None)
+                    cells.append(cell(st))
+                w("| " + " | ".join([n] + cells) + " |")
+            w("")
     agree = [f"{e['name']}: {'yes' if (e.get('hdma') or {}).get('backends_agree') else 'NO'}" for e in res["inputs"] if e.get("hdma")]
     w("GPU and CPU trees identical (sphere counts and errors per level): " + ", ".join(agree) + ".")
     w("")
