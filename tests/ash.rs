@@ -111,11 +111,7 @@ fn tree_on_the_applications_vulkan_device_read_back_through_ash() {
     let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
     let family = families
         .iter()
-        .position(|f| {
-            f.queue_flags
-                .contains(vk::QueueFlags::COMPUTE | vk::QueueFlags::TRANSFER)
-                || f.queue_flags.contains(vk::QueueFlags::COMPUTE)
-        })
+        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
         .expect("a compute queue family") as u32;
     let device_extensions = req.extensions.clone();
     let ext_names: Vec<*const i8> = device_extensions.iter().map(|e| e.as_ptr()).collect();
