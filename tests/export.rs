@@ -381,12 +381,10 @@ fn flat_urdf_obj_follow_the_chosen_level() {
         k * 2 * obj::SLICES * (obj::STACKS - 1)
     );
     // Every vertex lies on its sphere.
-    let mut i = 0;
-    for l in text.lines().filter(|l| l.starts_with("v ")) {
+    for (i, l) in text.lines().filter(|l| l.starts_with("v ")).enumerate() {
         let v: Vec<f64> = l[2..].split(' ').map(|t| t.parse().unwrap()).collect();
         let s = &spheres[i / per];
         assert!((dist(&[v[0], v[1], v[2]], &s.center) - s.radius).abs() < 1e-9);
-        i += 1;
     }
 }
 

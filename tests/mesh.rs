@@ -577,8 +577,8 @@ fn write_formats(m: &Mesh, dir: &Path) -> Vec<std::path::PathBuf> {
     )
     .into_bytes();
     for v in &m.vertices {
-        for a in 0..3 {
-            ply.extend_from_slice(&((v[a] as f32) as f64).to_le_bytes());
+        for x in v {
+            ply.extend_from_slice(&((*x as f32) as f64).to_le_bytes());
         }
     }
     for t in &m.triangles {

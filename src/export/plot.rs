@@ -18,6 +18,7 @@ fn esc(s: &str) -> String {
 }
 
 /// One panel at horizontal offset `x0`: `ys` per level, `log` for a log10 y axis.
+#[allow(clippy::too_many_arguments)]
 fn panel(
     out: &mut String,
     x0: f64,

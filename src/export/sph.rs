@@ -171,8 +171,8 @@ fn generic(tree: &SphereTree, keep: usize, world: &World) -> Result<(Vec<Node>, 
 fn centroid(nodes: &[Node], items: &[usize]) -> [f64; 3] {
     let mut c = [0.0; 3];
     for &i in items {
-        for a in 0..3 {
-            c[a] += nodes[i].center[a];
+        for (ca, v) in c.iter_mut().zip(nodes[i].center) {
+            *ca += v;
         }
     }
     for v in &mut c {
@@ -286,9 +286,9 @@ fn to_sph_levels(
             match pick {
                 Some(b) => b,
                 None => {
-                    let b = 2.max(kmax.min(2));
-                    node_count(sph_levels(&k, b), b)?;
-                    b
+                    // Nothing fits: report the error of branch 2.
+                    node_count(sph_levels(&k, 2), 2)?;
+                    2
                 }
             }
         }

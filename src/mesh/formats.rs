@@ -139,7 +139,7 @@ pub fn read_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 ]);
             }
         }
-        if corners.len() % 3 != 0 {
+        if !corners.len().is_multiple_of(3) {
             return Err(bad(
                 path,
                 format!(
@@ -466,7 +466,7 @@ pub fn read_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                     }
                     Some(ct) => {
                         let n = body.next(path, ct)?;
-                        if n < 0.0 || n > 1e6 {
+                        if !(0.0..=1e6).contains(&n) {
                             return Err(bad(
                                 path,
                                 format!("list of {n} items in element '{}'", e.name),
