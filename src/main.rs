@@ -151,10 +151,15 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Plot a tree's spheres per level and error per level as an SVG.
+    /// Plot spheres per level and error per level of one or more trees as an SVG (one curve
+    /// per tree, e.g. the reversible and the extended tree of one object).
     Plot {
-        /// The tree JSON written by `hdma build`.
-        tree: PathBuf,
+        /// Tree JSON files written by `hdma build`.
+        #[arg(required = true)]
+        trees: Vec<PathBuf>,
+        /// Title of the panels (default: the file name).
+        #[arg(long)]
+        title: Option<String>,
         /// Output SVG.
         #[arg(long, short)]
         out: PathBuf,
@@ -268,8 +273,8 @@ fn run(cli: Cli) -> Result<i32> {
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
     }
-    if let Command::Plot { tree, out, force } = &command {
-        return plot_cmd(tree, out, *force);
+    if let Command::Plot { trees, title, out, force } = &command {
+        return plot_cmd(trees, title.as_deref(), out, *force);
     }
     if let Command::Shaders { spirv, force } = &command {
         for p in hdma::spirv::write_spirv(spirv, *force)? {
@@ -877,16 +882,28 @@ fn load_build(
     Ok((grid, name, path, None))
 }
 
-fn plot_cmd(tree_path: &Path, out: &Path, force: bool) -> Result<i32> {
-    let tree = hdma::verify::read_tree(tree_path)?;
-    if same_file(out, tree_path) {
-        bail!("{}: the output would overwrite the input; choose another --out", out.display());
+fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool) -> Result<i32> {
+    let mut trees = Vec::new();
+    for p in tree_paths {
+        if same_file(out, p) {
+            bail!("{}: the output would overwrite the input; choose another --out", out.display());
+        }
+        let t = hdma::verify::read_tree(p)?;
+        let label = format!(
+            "{} ({:?})",
+            p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            t.algorithm
+        )
+        .to_lowercase();
+        trees.push((t, label));
     }
-    let title = tree_path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let svg = hdma::export::plot::plot_svg(&tree, &title);
+    let title = match (title, tree_paths) {
+        (Some(t), _) => t.to_string(),
+        (None, [one]) => one.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        (None, _) => format!("{} trees", tree_paths.len()),
+    };
+    let refs: Vec<(&hdma::tree::SphereTree, &str)> = trees.iter().map(|(t, l)| (t, l.as_str())).collect();
+    let svg = hdma::export::plot::plot_svg_many(&refs, &title);
     write_atomic(out, force, |w| {
         w.write_all(svg.as_bytes()).map_err(|e| hdma::Error::io(out, e))
     })?;
