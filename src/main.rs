@@ -151,6 +151,28 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Draw one level's spheres over the object (shaded, from one to three directions) as a PNG.
+    Render {
+        /// The tree JSON written by `hdma build`.
+        tree: PathBuf,
+        #[command(flatten)]
+        input: Input,
+        /// Level to draw (0 = root level; default: the middle level).
+        #[arg(long)]
+        level: Option<usize>,
+        /// Number of views side by side (1 to 3).
+        #[arg(long, default_value_t = 3)]
+        views: usize,
+        /// Size of each view in pixels.
+        #[arg(long, default_value_t = 384)]
+        size: u32,
+        /// Output PNG.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Replace the output file if it exists.
+        #[arg(long)]
+        force: bool,
+    },
     /// Plot spheres per level and error per level of one or more trees as an SVG (one curve
     /// per tree, e.g. the reversible and the extended tree of one object).
     Plot {
@@ -275,6 +297,9 @@ fn run(cli: Cli) -> Result<i32> {
     }
     if let Command::Plot { trees, title, out, force } = &command {
         return plot_cmd(trees, title.as_deref(), out, *force);
+    }
+    if let Command::Render { tree, input, level, views, size, out, force } = &command {
+        return render_cmd(tree, input, *level, *views, *size, out, *force);
     }
     if let Command::Shaders { spirv, force } = &command {
         for p in hdma::spirv::write_spirv(spirv, *force)? {
@@ -535,7 +560,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
         Command::Verify { .. }
         | Command::Bench { .. }
         | Command::Shaders { .. }
-        | Command::Plot { .. } => {
+        | Command::Plot { .. }
+        | Command::Render { .. } => {
             unreachable!("handled before the backend is chosen")
         }
     }
@@ -908,5 +934,67 @@ fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool
         w.write_all(svg.as_bytes()).map_err(|e| hdma::Error::io(out, e))
     })?;
     println!("wrote {}", out.display());
+    Ok(0)
+}
+
+fn render_cmd(
+    tree_path: &Path,
+    input: &Input,
+    level: Option<usize>,
+    views: usize,
+    size: u32,
+    out: &Path,
+    force: bool,
+) -> Result<i32> {
+    if !(1..=3).contains(&views) {
+        bail!("--views {views}: expected 1, 2 or 3");
+    }
+    if !(16..=4096).contains(&size) {
+        bail!("--size {size}: expected 16 to 4096 pixels");
+    }
+    let tree = hdma::verify::read_tree(tree_path)?;
+    let (grid, _, path) = load(input, None)?;
+    check_output(out, &path)?;
+    if same_file(out, tree_path) {
+        bail!("{}: the output would overwrite the tree; choose another --out", out.display());
+    }
+    if !force && out.exists() {
+        bail!("{}: file exists (use --force to overwrite)", out.display());
+    }
+    let level = level.unwrap_or(tree.levels.len() / 2);
+    let ctx = hdma::gpu::GpuContext::new().context("render needs a Vulkan adapter")?;
+    let dirs = [[-1.0, -0.8, -0.6], [0.0, -1.0, -0.25], [-1.0, 0.0, -0.25]];
+    let mut imgs = Vec::new();
+    for dir in dirs.iter().take(views) {
+        let opts = hdma::render::RenderOptions {
+            level,
+            width: size,
+            height: size,
+            view_dir: *dir,
+            ..Default::default()
+        };
+        imgs.push(hdma::render::render_level(&ctx, &tree, &grid, &opts).with_context(|| tree_path.display().to_string())?);
+    }
+    // Side by side.
+    let w = size * views as u32;
+    let mut rgba = vec![0u8; (w * size * 4) as usize];
+    for (v, img) in imgs.iter().enumerate() {
+        for y in 0..size as usize {
+            let src = &img.rgba[y * size as usize * 4..(y + 1) * size as usize * 4];
+            let dst = (y * w as usize + v * size as usize) * 4;
+            rgba[dst..dst + src.len()].copy_from_slice(src);
+        }
+    }
+    let img = hdma::render::Image { width: w, height: size, rgba };
+    let bytes = hdma::render::encode_png(&img)?;
+    write_atomic(out, force, |wr| wr.write_all(&bytes).map_err(|e| hdma::Error::io(out, e)))?;
+    let l = &tree.levels[level];
+    println!(
+        "wrote {}: level {level} of {} ({} spheres, error {:.2} %), {views} view(s)",
+        out.display(),
+        tree.levels.len(),
+        l.spheres.len(),
+        l.error_percent
+    );
     Ok(0)
 }
