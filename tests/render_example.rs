@@ -161,3 +161,49 @@ fn rendered_levels_are_valid_pngs_with_object_and_spheres() {
     )
     .is_err());
 }
+
+/// `cargo test` builds the examples next to the test binaries: run `examples/render` itself
+/// headless and check its PNG.
+#[test]
+fn the_render_example_runs_headless_and_writes_a_png_with_content() {
+    if ctx().is_none() {
+        return;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
+    let example = dir.join(format!("render{}", std::env::consts::EXE_SUFFIX));
+    if !example.exists() {
+        // `cargo test --test render_example` alone does not build examples.
+        eprintln!(
+            "{} not built; run the whole `cargo test`",
+            example.display()
+        );
+        return;
+    }
+    let out_dir = tempfile::tempdir().unwrap();
+    let out = out_dir.path().join("level.png");
+    let o = std::process::Command::new(&example)
+        .args([
+            "--shape",
+            "torus:32",
+            "--level",
+            "2",
+            "--size",
+            "96x80",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = decode(&std::fs::read(&out).unwrap());
+    assert_eq!((img.width, img.height), (96, 80));
+    let colours: HashSet<&[u8]> = img.rgba.chunks_exact(4).collect();
+    assert!(colours.len() >= 8, "{} colours", colours.len());
+    let fg = img
+        .rgba
+        .chunks_exact(4)
+        .filter(|p| *p != BACKGROUND)
+        .count();
+    assert!(fg > 96 * 80 / 10, "{fg} pixels drawn");
+}
