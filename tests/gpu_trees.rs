@@ -104,6 +104,10 @@ fn volgallery_samples() {
         "Torus_Knot-64.vol",
         "fertility-64.vol",
         "buddha-64.vol",
+        "hollow-64.vol",
+        "horse-64.vol",
+        "lucy-64.vol",
+        "spot-64.vol",
     ] {
         let grid = read_grid(&dir.join(name), &ReadOptions::default(), 0).unwrap();
         same_trees(&mut g, &grid, name, &all_configs());
