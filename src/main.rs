@@ -295,10 +295,25 @@ fn run(cli: Cli) -> Result<i32> {
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
     }
-    if let Command::Plot { trees, title, out, force } = &command {
+    if let Command::Plot {
+        trees,
+        title,
+        out,
+        force,
+    } = &command
+    {
         return plot_cmd(trees, title.as_deref(), out, *force);
     }
-    if let Command::Render { tree, input, level, views, size, out, force } = &command {
+    if let Command::Render {
+        tree,
+        input,
+        level,
+        views,
+        size,
+        out,
+        force,
+    } = &command
+    {
         return render_cmd(tree, input, *level, *views, *size, out, *force);
     }
     if let Command::Shaders { spirv, force } = &command {
@@ -832,7 +847,9 @@ fn write_output(
     match format {
         Format::Json => {
             let placed = (*world != export::World::default()).then_some(world);
-            write_atomic(path, force, |w| export::write_tree_json(w, path, tree, placed))?
+            write_atomic(path, force, |w| {
+                export::write_tree_json(w, path, tree, placed)
+            })?
         }
         Format::Sph => {
             let Some(t) = sph else {
@@ -912,12 +929,17 @@ fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool
     let mut trees = Vec::new();
     for p in tree_paths {
         if same_file(out, p) {
-            bail!("{}: the output would overwrite the input; choose another --out", out.display());
+            bail!(
+                "{}: the output would overwrite the input; choose another --out",
+                out.display()
+            );
         }
         let t = hdma::verify::read_tree(p)?;
         let label = format!(
             "{} ({:?})",
-            p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
             t.algorithm
         )
         .to_lowercase();
@@ -925,13 +947,18 @@ fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool
     }
     let title = match (title, tree_paths) {
         (Some(t), _) => t.to_string(),
-        (None, [one]) => one.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        (None, [one]) => one
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
         (None, _) => format!("{} trees", tree_paths.len()),
     };
-    let refs: Vec<(&hdma::tree::SphereTree, &str)> = trees.iter().map(|(t, l)| (t, l.as_str())).collect();
+    let refs: Vec<(&hdma::tree::SphereTree, &str)> =
+        trees.iter().map(|(t, l)| (t, l.as_str())).collect();
     let svg = hdma::export::plot::plot_svg_many(&refs, &title);
     write_atomic(out, force, |w| {
-        w.write_all(svg.as_bytes()).map_err(|e| hdma::Error::io(out, e))
+        w.write_all(svg.as_bytes())
+            .map_err(|e| hdma::Error::io(out, e))
     })?;
     println!("wrote {}", out.display());
     Ok(0)
@@ -956,7 +983,10 @@ fn render_cmd(
     let (grid, _, path) = load(input, None)?;
     check_output(out, &path)?;
     if same_file(out, tree_path) {
-        bail!("{}: the output would overwrite the tree; choose another --out", out.display());
+        bail!(
+            "{}: the output would overwrite the tree; choose another --out",
+            out.display()
+        );
     }
     if !force && out.exists() {
         bail!("{}: file exists (use --force to overwrite)", out.display());
@@ -973,7 +1003,10 @@ fn render_cmd(
             view_dir: *dir,
             ..Default::default()
         };
-        imgs.push(hdma::render::render_level(&ctx, &tree, &grid, &opts).with_context(|| tree_path.display().to_string())?);
+        imgs.push(
+            hdma::render::render_level(&ctx, &tree, &grid, &opts)
+                .with_context(|| tree_path.display().to_string())?,
+        );
     }
     // Side by side.
     let w = size * views as u32;
@@ -985,9 +1018,15 @@ fn render_cmd(
             rgba[dst..dst + src.len()].copy_from_slice(src);
         }
     }
-    let img = hdma::render::Image { width: w, height: size, rgba };
+    let img = hdma::render::Image {
+        width: w,
+        height: size,
+        rgba,
+    };
     let bytes = hdma::render::encode_png(&img)?;
-    write_atomic(out, force, |wr| wr.write_all(&bytes).map_err(|e| hdma::Error::io(out, e)))?;
+    write_atomic(out, force, |wr| {
+        wr.write_all(&bytes).map_err(|e| hdma::Error::io(out, e))
+    })?;
     let l = &tree.levels[level];
     println!(
         "wrote {}: level {level} of {} ({} spheres, error {:.2} %), {views} view(s)",

@@ -263,17 +263,57 @@ fn render_draws_a_level_as_png() {
     let dir = tempfile::tempdir().unwrap();
     let tree = dir.path().join("t.json");
     let png = dir.path().join("t.png");
-    let o = hdma(&["build", "--shape", "torus:24", "--out", tree.to_str().unwrap(), "--backend", "cpu"]);
+    let o = hdma(&[
+        "build",
+        "--shape",
+        "torus:24",
+        "--out",
+        tree.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = hdma(&["render", tree.to_str().unwrap(), "--shape", "torus:24", "--views", "2", "--size", "64", "--out", png.to_str().unwrap()]);
+    let o = hdma(&[
+        "render",
+        tree.to_str().unwrap(),
+        "--shape",
+        "torus:24",
+        "--views",
+        "2",
+        "--size",
+        "64",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 128, "two 64-pixel views side by side");
+    assert_eq!(
+        u32::from_be_bytes(bytes[16..20].try_into().unwrap()),
+        128,
+        "two 64-pixel views side by side"
+    );
     // A level the tree does not have is an error, and the PNG is not replaced without --force.
-    let o = hdma(&["render", tree.to_str().unwrap(), "--shape", "torus:24", "--level", "40", "--out", png.to_str().unwrap(), "--force"]);
+    let o = hdma(&[
+        "render",
+        tree.to_str().unwrap(),
+        "--shape",
+        "torus:24",
+        "--level",
+        "40",
+        "--out",
+        png.to_str().unwrap(),
+        "--force",
+    ]);
     assert!(!o.status.success());
-    let o = hdma(&["render", tree.to_str().unwrap(), "--shape", "torus:24", "--out", png.to_str().unwrap()]);
+    let o = hdma(&[
+        "render",
+        tree.to_str().unwrap(),
+        "--shape",
+        "torus:24",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--force"));
     assert_eq!(std::fs::read(&png).unwrap(), bytes);

@@ -24,7 +24,9 @@ pub struct Series<'a> {
     pub values: Vec<f64>,
 }
 
-const COLORS: [&str; 6] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
+const COLORS: [&str; 6] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
+];
 
 /// One panel at horizontal offset `x0`, `log` for a log10 y axis. Points are placed by
 /// log(scale), coarsest on the left, so trees with different depths line up by scale.
@@ -75,12 +77,18 @@ fn panel(out: &mut String, x0: f64, title: &str, ylabel: &str, series: &[Series]
         x0 + PAD_L
     ));
     let ticks: Vec<f64> = if log {
-        (lo as i64..=hi as i64).map(|e| 10f64.powi(e as i32)).collect()
+        (lo as i64..=hi as i64)
+            .map(|e| 10f64.powi(e as i32))
+            .collect()
     } else {
         (0..=4).map(|k| hi * k as f64 / 4.0).collect()
     };
     for t in ticks {
-        let y = if log { PAD_T + ph * (1.0 - (t.log10() - lo) / (hi - lo)) } else { py(t) };
+        let y = if log {
+            PAD_T + ph * (1.0 - (t.log10() - lo) / (hi - lo))
+        } else {
+            py(t)
+        };
         out.push_str(&format!(
             "<line x1=\"{:.1}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"#ddd\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\" text-anchor=\"end\">{}</text>\n",
             x0 + PAD_L,
@@ -130,7 +138,11 @@ fn panel(out: &mut String, x0: f64, title: &str, ylabel: &str, series: &[Series]
         }
         if series.len() > 1 || !se.label.is_empty() {
             let ly = PAD_T + 14.0 + 14.0 * k as f64;
-            let lx = if log { x0 + PAD_L + pw - 150.0 } else { x0 + PAD_L + pw - 150.0 };
+            let lx = if log {
+                x0 + PAD_L + pw - 150.0
+            } else {
+                x0 + PAD_L + pw - 150.0
+            };
             out.push_str(&format!(
                 "<line x1=\"{lx:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\">{}</text>\n",
                 ly - 4.0,
@@ -170,8 +182,22 @@ pub fn plot_svg_many(trees: &[(&SphereTree, &str)], title: &str) -> String {
         H,
         esc(title)
     );
-    panel(&mut s, 0.0, &format!("{title}: spheres per level"), "spheres", &series(&|l| l.spheres.len() as f64), true);
-    panel(&mut s, W, &format!("{title}: error per level"), "error (% of object voxels)", &series(&|l| l.error_percent), false);
+    panel(
+        &mut s,
+        0.0,
+        &format!("{title}: spheres per level"),
+        "spheres",
+        &series(&|l| l.spheres.len() as f64),
+        true,
+    );
+    panel(
+        &mut s,
+        W,
+        &format!("{title}: error per level"),
+        "error (% of object voxels)",
+        &series(&|l| l.error_percent),
+        false,
+    );
     s.push_str("</svg>\n");
     s
 }
