@@ -78,10 +78,22 @@ pub fn reverse_values(
     sc: Scale,
     sites: &[Site],
 ) -> Vec<i32> {
+    reverse_partial(dsite, dq, d, sc, sites).0
+}
+
+/// The scatter and the first `axes` passes of [`reverse_values`]: values and their extents
+/// (site extents on the axes not yet passed).
+fn reverse_partial(
+    dsite: [usize; 3],
+    dq: [usize; 3],
+    axes: usize,
+    sc: Scale,
+    sites: &[Site],
+) -> (Vec<i32>, [usize; 3]) {
     let mut cur_dims = dsite;
     let mut cur = vec![0i32; dsite.iter().product()];
     ball_scatter(cur.len(), sites, &mut cur);
-    for axis in 0..d {
+    for axis in 0..axes {
         let mut nd = cur_dims;
         nd[axis] = dq[axis];
         let mut next = vec![0i32; nd.iter().product()];
@@ -89,7 +101,7 @@ pub fn reverse_values(
         cur = next;
         cur_dims = nd;
     }
-    cur
+    (cur, cur_dims)
 }
 
 /// Inside test of the reverse transform (CPU twin of `shaders/inside.wgsl`).
@@ -227,17 +239,7 @@ pub fn hamming_counts(
     sites: &[Site],
     object: &[u8],
 ) -> (u64, u64) {
-    let mut cur_dims = dsite;
-    let mut cur = vec![0i32; dsite.iter().product()];
-    ball_scatter(cur.len(), sites, &mut cur);
-    for axis in 0..d - 1 {
-        let mut nd = cur_dims;
-        nd[axis] = dq[axis];
-        let mut next = vec![0i32; nd.iter().product()];
-        reverse_pass(cur_dims, nd, axis, sc, &cur, &mut next);
-        cur = next;
-        cur_dims = nd;
-    }
+    let (cur, cur_dims) = reverse_partial(dsite, dq, d - 1, sc, sites);
     let axis = d - 1;
     let bits = object_bits(dq, axis, object);
     hamming_pass(cur_dims, dq, axis, sc, &cur, &bits)
