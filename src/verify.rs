@@ -43,6 +43,17 @@ pub struct Report {
 }
 
 impl Report {
+    /// A report for a tree that cannot be checked at all.
+    fn unusable(problem: String) -> Self {
+        Report {
+            levels: vec![],
+            problems: vec![problem],
+            leaves_exact: false,
+            g1: false,
+            g2: None,
+        }
+    }
+
     /// True when every guarantee holds.
     pub fn ok(&self) -> bool {
         self.problems.is_empty() && self.g1 && self.g2.unwrap_or(true) && self.leaves_exact
@@ -170,28 +181,14 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     let mut problems = Vec::new();
     let d = grid.d();
     if tree.dims != grid.dims() {
-        problems.push(format!(
+        return Report::unusable(format!(
             "tree is for a grid of {:?}, input is {:?}",
             tree.dims,
             grid.dims()
         ));
-        return Report {
-            levels: vec![],
-            problems,
-            leaves_exact: false,
-            g1: false,
-            g2: None,
-        };
     }
     if tree.levels.is_empty() {
-        problems.push("tree has no level".into());
-        return Report {
-            levels: vec![],
-            problems,
-            leaves_exact: false,
-            g1: false,
-            g2: None,
-        };
+        return Report::unusable("tree has no level".into());
     }
     let object = grid.count() as u64;
     let extended = tree.algorithm == Algorithm::Extended;
