@@ -20,6 +20,13 @@ pub trait Backend {
 
     /// Human-readable device description (adapter and driver for the GPU).
     fn describe(&self) -> String;
+    /// Memory a build needs per finest voxel (checked by [`crate::tree::build`] before it
+    /// allocates anything).
+    fn memory_need(&self) -> crate::limits::Need;
+    /// Bytes of device memory, when the backend knows them (a Vulkan device-local heap).
+    fn device_memory(&self) -> Option<u64> {
+        None
+    }
     /// Extents of a field.
     fn field_dims(&self, f: &Self::Field) -> Vec<usize>;
     /// Puts a grid on the backend.
@@ -99,6 +106,15 @@ pub struct CpuLabels {
 impl Backend for CpuBackend {
     type Field = Grid;
     type Labels = CpuLabels;
+
+    fn memory_need(&self) -> crate::limits::Need {
+        // BENCHMARKS.md: a CPU build adds 20–21 B/voxel at 256³–512³.
+        crate::limits::Need {
+            backend: "cpu",
+            host: 22,
+            device: 0,
+        }
+    }
 
     fn describe(&self) -> String {
         format!("cpu ({} threads)", rayon::current_num_threads())

@@ -563,6 +563,9 @@ impl Backend for SplitCpu {
     fn describe(&self) -> String {
         self.cpu.describe()
     }
+    fn memory_need(&self) -> crate::limits::Need {
+        self.cpu.memory_need()
+    }
     fn field_dims(&self, f: &Grid) -> Vec<usize> {
         self.cpu.field_dims(f)
     }
@@ -692,6 +695,12 @@ impl<'a, B: Clocked> Backend for Instrumented<'a, B> {
     type Labels = B::Labels;
     fn describe(&self) -> String {
         self.inner.describe()
+    }
+    fn memory_need(&self) -> crate::limits::Need {
+        self.inner.memory_need()
+    }
+    fn device_memory(&self) -> Option<u64> {
+        self.inner.device_memory()
     }
     fn field_dims(&self, f: &Self::Field) -> Vec<usize> {
         self.inner.field_dims(f)

@@ -30,6 +30,9 @@ pub enum Error {
     /// An intermediate would overflow the 32-bit integer arithmetic of the kernels.
     #[error("overflow: {0}")]
     Overflow(String),
+    /// An input too large for the memory of the machine or of the device.
+    #[error("not enough memory: {0}")]
+    Memory(String),
     /// No GPU adapter could be found.
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),

@@ -9,6 +9,7 @@ pub mod export;
 pub mod gpu;
 pub mod io;
 pub mod layout;
+pub mod limits;
 pub mod mesh;
 pub mod render;
 pub mod shapes;

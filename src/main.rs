@@ -3,7 +3,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use hdma::backend::{Backend, CpuBackend};
 use hdma::cpu::edt::Border;
-use hdma::io::{read_image, same_file, write_atomic, ReadOptions};
+use hdma::io::{check_writable, read_image, same_file, write_atomic, ReadOptions};
 use hdma::tree::{build, Algorithm, BuildOptions, BuildStats, SphereTree};
 use hdma::volume::{coords, Grid};
 use std::path::{Path, PathBuf};
@@ -268,10 +268,27 @@ fn main() {
     match run(cli) {
         Ok(code) => std::process::exit(code),
         Err(e) => {
-            eprintln!("hdma: error: {e:#}");
+            eprintln!("hdma: error: {}", error_line(&e));
             std::process::exit(2);
         }
     }
+}
+
+/// The error and its causes on one line, each cause once: library errors already carry their
+/// source's text in their own message.
+fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if line.contains(&s) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&s);
+    }
+    line
 }
 
 fn run(cli: Cli) -> Result<i32> {
@@ -357,6 +374,14 @@ fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Opt
         let grid = image
             .threshold(input.threshold)
             .with_context(|| path.display().to_string())?;
+        if grid.count() == 0 {
+            bail!(
+                "{}: empty object: no voxel value is above the threshold {} (the largest value is {}; foreground = value > --threshold)",
+                path.display(),
+                input.threshold,
+                image.values.max()
+            );
+        }
         return Ok((grid, path.display().to_string(), Some(path.clone())));
     }
     let spec = match (&input.shape, default_shape) {
@@ -369,7 +394,9 @@ fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Opt
 }
 
 /// Refuses an output that is the input.
-fn check_output(out: &Path, input: &Option<PathBuf>) -> Result<()> {
+/// Refuses, before any work, an output that is the input, that exists without `--force`, or
+/// whose folder is missing.
+fn check_output(out: &Path, input: &Option<PathBuf>, force: bool) -> Result<()> {
     if let Some(i) = input {
         if same_file(out, i) {
             bail!(
@@ -378,6 +405,7 @@ fn check_output(out: &Path, input: &Option<PathBuf>) -> Result<()> {
             );
         }
     }
+    check_writable(out, force)?;
     Ok(())
 }
 
@@ -392,7 +420,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             border,
         } => {
             let (grid, name, path) = load(input, None)?;
-            check_output(&output.out, &path)?;
+            check_output(&output.out, &path, output.force)?;
             let t = Instant::now();
             let field = backend.upload(&grid).context(name.clone())?;
             let dt = backend.edt(&field, *border).context(name)?;
@@ -416,7 +444,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             border,
         } => {
             let (grid, name, path) = load(input, None)?;
-            check_output(&output.out, &path)?;
+            check_output(&output.out, &path, output.force)?;
             if grid.count() == 0 {
                 return Err(anyhow::Error::from(hdma::Error::EmptyObject).context(name));
             }
@@ -448,14 +476,13 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             dag,
             export,
         } => {
-            let (grid, name, path, mesh_world) = load_build(input)?;
+            // Outputs are checked before the input is read: no one waits for a build that
+            // cannot be written.
             let outputs = export.outputs(out.as_deref())?;
             for (_, o) in &outputs {
-                check_output(o, &path)?;
-                if !force && o.exists() {
-                    bail!("{}: file exists (use --force to overwrite)", o.display());
-                }
+                check_output(o, &input.input, *force)?;
             }
+            let (grid, name, _, mesh_world) = load_build(input)?;
             let opts = BuildOptions {
                 algorithm: *algorithm,
                 factor: *factor,
@@ -878,7 +905,7 @@ struct MeshArgs {
     resolution: usize,
     /// World length of one voxel: for meshes the voxelization step (overrides --resolution),
     /// for volumes the scale of the exports (world = origin + voxel_size · voxel).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     voxel_size: Option<f64>,
     /// Meshes: also take every voxel whose cube touches a triangle.
     #[arg(long)]
@@ -926,6 +953,7 @@ fn load_build(
 }
 
 fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool) -> Result<i32> {
+    check_writable(out, force)?;
     let mut trees = Vec::new();
     for p in tree_paths {
         if same_file(out, p) {
@@ -981,15 +1009,12 @@ fn render_cmd(
     }
     let tree = hdma::verify::read_tree(tree_path)?;
     let (grid, _, path) = load(input, None)?;
-    check_output(out, &path)?;
+    check_output(out, &path, force)?;
     if same_file(out, tree_path) {
         bail!(
             "{}: the output would overwrite the tree; choose another --out",
             out.display()
         );
-    }
-    if !force && out.exists() {
-        bail!("{}: file exists (use --force to overwrite)", out.display());
     }
     let level = level.unwrap_or(tree.levels.len() / 2);
     let ctx = hdma::gpu::GpuContext::new().context("render needs a Vulkan adapter")?;

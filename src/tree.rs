@@ -219,6 +219,7 @@ pub fn build<B: Backend>(
     if object_voxels == 0 {
         return Err(Error::EmptyObject);
     }
+    crate::limits::check_build(grid.dims(), backend.memory_need(), backend.device_memory())?;
     let t0 = Instant::now();
     let mut st = BuildStats::default();
     let d = grid.d();

@@ -63,7 +63,12 @@ impl Report {
 /// Reads a tree file written by `hdma build`.
 pub fn read_tree(path: &Path) -> Result<SphereTree> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let tree: SphereTree = serde_json::from_slice(&bytes).map_err(|e| Error::Tree {
+    parse_tree(path, &bytes)
+}
+
+/// Parses the bytes of a tree file; `path` only names it in errors.
+pub fn parse_tree(path: &Path, bytes: &[u8]) -> Result<SphereTree> {
+    let tree: SphereTree = serde_json::from_slice(bytes).map_err(|e| Error::Tree {
         path: path.into(),
         msg: format!("not a sphere-tree file: {e}"),
     })?;

@@ -431,7 +431,7 @@ fn malformed_inputs() {
             "no end line '.'",
         ),
         ("binary.vol", vec![0xAB; 4000], "not a .vol header"),
-        ("empty.vol", Vec::new(), "no end line '.'"),
+        ("empty.vol", Vec::new(), "the file is empty"),
         (
             "version.vol",
             vol_bytes("X: 2\nY: 2\nZ: 2\nVersion: 4\n.\n", &[0; 8]),

@@ -458,9 +458,14 @@ pub fn write_sph(w: &mut dyn Write, path: &Path, t: &SphTree) -> Result<()> {
 /// of 4, 5 or 9 numbers, the 9-number form's auxiliary sphere ignored); slots with a radius
 /// ≤ 0 are empty. Malformed input is one error naming the file.
 pub fn read_sph(path: &Path) -> Result<SphTree> {
-    let f = std::fs::File::open(path).map_err(io_err(path))?;
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    parse_sph(path, &bytes)
+}
+
+/// Parses the bytes of a `.sph` file; `path` only names it in errors.
+pub fn parse_sph(path: &Path, bytes: &[u8]) -> Result<SphTree> {
     let bad = |m: String| Error::format(path, m);
-    let mut lines = std::io::BufReader::new(f).lines().enumerate();
+    let mut lines = bytes.lines().enumerate();
     let mut next_line = || -> Result<Option<(usize, String)>> {
         for (i, l) in lines.by_ref() {
             let l = l.map_err(io_err(path))?;

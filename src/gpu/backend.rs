@@ -883,6 +883,30 @@ impl Backend for GpuBackend {
     type Field = GpuField;
     type Labels = GpuLabels;
 
+    fn memory_need(&self) -> crate::limits::Need {
+        // BENCHMARKS.md: 28–32 B/voxel of device buffers at peak (dt, values and labels
+        // ping-pong, field, reverse) and the 4 B/voxel upload staging on the host. A CPU
+        // adapter (lavapipe) keeps its "device" memory in host memory.
+        let device = 32;
+        if self.ctx.is_cpu_device() {
+            crate::limits::Need {
+                backend: "gpu",
+                host: 4 + device,
+                device: 0,
+            }
+        } else {
+            crate::limits::Need {
+                backend: "gpu",
+                host: 4,
+                device,
+            }
+        }
+    }
+
+    fn device_memory(&self) -> Option<u64> {
+        self.ctx.device_memory()
+    }
+
     fn describe(&self) -> String {
         self.ctx.describe()
     }

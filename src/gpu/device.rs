@@ -200,6 +200,28 @@ impl GpuContext {
         self.info.as_ref()
     }
 
+    /// Whether the adapter is a CPU implementation (lavapipe): its buffers live in host memory.
+    pub fn is_cpu_device(&self) -> bool {
+        self.info
+            .as_ref()
+            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu)
+    }
+
+    /// Size of the largest device-local memory heap, on Vulkan.
+    pub fn device_memory(&self) -> Option<u64> {
+        // SAFETY: the hal device is only used to read properties of its physical device.
+        let dev = unsafe { self.device.as_hal::<wgpu_hal::api::Vulkan>() }?;
+        let instance = dev.shared_instance().raw_instance();
+        // SAFETY: the physical device belongs to this instance, which outlives the call.
+        let props =
+            unsafe { instance.get_physical_device_memory_properties(dev.raw_physical_device()) };
+        props.memory_heaps[..props.memory_heap_count as usize]
+            .iter()
+            .filter(|h| h.flags.contains(ash::vk::MemoryHeapFlags::DEVICE_LOCAL))
+            .map(|h| h.size)
+            .max()
+    }
+
     /// The device limits in force.
     pub fn limits(&self) -> wgpu::Limits {
         self.device.limits()

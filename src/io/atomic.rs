@@ -61,6 +61,41 @@ pub fn write_atomic(
     Ok(())
 }
 
+/// Checks, before any work, that [`write_atomic`] can create `path`: its folder exists and is
+/// a folder, and without `overwrite` the file does not exist yet. Errors name `path`.
+pub fn check_writable(path: &Path, overwrite: bool) -> Result<()> {
+    if !overwrite && path.symlink_metadata().is_ok() {
+        return Err(exists(path));
+    }
+    if path.file_name().is_none() {
+        return Err(Error::Invalid(format!(
+            "{}: an output path needs a file name",
+            path.display()
+        )));
+    }
+    let dir = parent(path);
+    let problem = match std::fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => return Ok(()),
+        Ok(_) => format!("{} is not a folder", dir.display()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            format!("the folder {} does not exist", dir.display())
+        }
+        Err(e) => format!("the folder {} cannot be used: {e}", dir.display()),
+    };
+    Err(Error::io(
+        path,
+        std::io::Error::other(format!("cannot write the output: {problem}")),
+    ))
+}
+
+/// The folder that holds `path` (`.` for a bare file name).
+fn parent(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
 /// Removes the temporary file when dropped, unless disarmed.
 struct TempGuard(Option<PathBuf>);
 
@@ -86,10 +121,7 @@ fn create_temp(path: &Path) -> Result<(PathBuf, File)> {
             path.display()
         ))
     })?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
+    let dir = parent(path);
     let pid = std::process::id();
     let mut last = None;
     for k in 0..100u32 {
@@ -103,7 +135,17 @@ fn create_temp(path: &Path) -> Result<(PathBuf, File)> {
         match OpenOptions::new().write(true).create_new(true).open(&tmp) {
             Ok(f) => return Ok((tmp, f)),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
-            Err(e) => return Err(Error::io(&tmp, e)),
+            Err(e) => {
+                // Name the output the user asked for, not the temporary file.
+                check_writable(path, true)?;
+                return Err(Error::io(
+                    path,
+                    std::io::Error::new(
+                        e.kind(),
+                        format!("cannot create a file in {}: {e}", dir.display()),
+                    ),
+                ));
+            }
         }
     }
     match last {

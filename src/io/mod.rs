@@ -16,7 +16,7 @@ pub mod pgm;
 pub mod raw;
 pub mod vol;
 
-pub use atomic::{same_file, write_atomic};
+pub use atomic::{check_writable, same_file, write_atomic};
 pub use vol::write_vol;
 
 /// The file extensions [`read_image`] understands (lower case, without the dot).
@@ -74,12 +74,21 @@ pub(crate) fn checked_voxels(path: &Path, dims: &[usize]) -> Result<usize> {
 
 /// `n * bytes`, as a format error of `path` when it overflows.
 pub(crate) fn checked_bytes(path: &Path, n: usize, bytes: usize) -> Result<usize> {
-    n.checked_mul(bytes).ok_or_else(|| {
+    let total = n.checked_mul(bytes).ok_or_else(|| {
         Error::format(
             path,
             format!("{n} voxels of {bytes} bytes overflow the address space"),
         )
-    })
+    })?;
+    check_image_memory(path, total)?;
+    Ok(total)
+}
+
+/// Checks, before a reader allocates them, that the `bytes` of an image's values fit the host
+/// memory budget ([`crate::limits`]).
+pub(crate) fn check_image_memory(path: &Path, bytes: usize) -> Result<()> {
+    crate::limits::check_host("reading the image", bytes as u64)
+        .map_err(|e| Error::format(path, e.to_string()))
 }
 
 /// The standard message for a data section of the wrong length.

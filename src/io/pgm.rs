@@ -48,6 +48,12 @@ pub fn parse_pgm3d(path: &Path, bytes: &[u8]) -> Result<Image> {
 }
 
 fn bad_magic(path: &Path, m: &[u8], want: &str) -> Error {
+    if m.is_empty() {
+        return Error::format(
+            path,
+            format!("the file is empty or blank (expected {want})"),
+        );
+    }
     let shown: String = String::from_utf8_lossy(&m[..m.len().min(12)]).into_owned();
     Error::format(
         path,

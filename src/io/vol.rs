@@ -42,6 +42,9 @@ impl Header {
 
 /// Parses the `Key: value` header of a `.vol`/`.longvol` file held in `bytes`.
 pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
+    if bytes.is_empty() {
+        return Err(Error::format(path, "the file is empty"));
+    }
     let mut fields: Vec<(String, String)> = Vec::new();
     let mut pos = 0;
     for lineno in 1..=MAX_HEADER_LINES + 1 {
@@ -263,6 +266,7 @@ fn inflate_exact(path: &Path, data: &[u8], expected: usize) -> Result<Vec<u8>> {
             ),
         ));
     }
+    super::check_image_memory(path, expected)?;
     let mut dec = ZlibDecoder::new(data);
     // `expected` is now within what the stream could hold; reserving it up front only maps
     // pages, which stay untouched until the data is actually decoded.

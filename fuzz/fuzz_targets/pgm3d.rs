@@ -1,0 +1,12 @@
+//! Fuzzes the `.pgm3d` reader, then builds and verifies a tree of what it accepted.
+#![no_main]
+mod common;
+
+use libfuzzer_sys::fuzz_target;
+use std::path::Path;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(img) = hdma::io::pgm::parse_pgm3d(Path::new("fuzz.pgm3d"), data) {
+        common::image(&img, data.len());
+    }
+});

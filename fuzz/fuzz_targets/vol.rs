@@ -1,0 +1,12 @@
+//! Fuzzes the `.vol` reader, then builds and verifies a tree of what it accepted.
+#![no_main]
+mod common;
+
+use libfuzzer_sys::fuzz_target;
+use std::path::Path;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(img) = hdma::io::vol::parse_vol(Path::new("fuzz.vol"), data) {
+        common::image(&img, data.len());
+    }
+});

@@ -1,0 +1,157 @@
+//! Memory limits, checked before the big allocations of a build, so that an input too large
+//! for the machine or the device gets an error stating the size it needs instead of an abort
+//! by the allocator or the out-of-memory killer halfway through.
+use crate::error::{Error, Result};
+
+/// Environment variable that caps the host memory hdma plans with (bytes, or with a suffix
+/// K, M, G, T: powers of 1024). Without it the cap is what the system says is available.
+pub const MEMORY_ENV: &str = "HDMA_MEMORY_LIMIT";
+
+/// Memory a build needs per finest-level voxel, as measured (BENCHMARKS.md: the peak added by
+/// a build, rounded up).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Need {
+    /// The backend, as the CLI names it ("cpu", "gpu").
+    pub backend: &'static str,
+    /// Host bytes per voxel.
+    pub host: u64,
+    /// Device bytes per voxel (0 for the CPU backend).
+    pub device: u64,
+}
+
+/// An amount of memory one may use, and where the figure comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Budget {
+    pub bytes: u64,
+    pub source: String,
+}
+
+/// Parses `HDMA_MEMORY_LIMIT`-style sizes: `123`, `64K`, `1.5G`, `2GiB`.
+pub fn parse_size(s: &str) -> Option<u64> {
+    let t = s.trim();
+    let t = t
+        .strip_suffix("iB")
+        .or_else(|| t.strip_suffix('B'))
+        .unwrap_or(t);
+    let (num, mult) = match t.chars().last()? {
+        'k' | 'K' => (&t[..t.len() - 1], 1u64 << 10),
+        'm' | 'M' => (&t[..t.len() - 1], 1 << 20),
+        'g' | 'G' => (&t[..t.len() - 1], 1 << 30),
+        't' | 'T' => (&t[..t.len() - 1], 1 << 40),
+        _ => (t, 1),
+    };
+    let v: f64 = num.trim().parse().ok()?;
+    (v.is_finite() && v >= 0.0).then(|| (v * mult as f64) as u64)
+}
+
+/// Host memory this process may plan with: `HDMA_MEMORY_LIMIT` when set, else the smaller of
+/// the cgroup's remaining memory and the kernel's `MemAvailable`; `None` when nothing says.
+pub fn host_budget() -> Result<Option<Budget>> {
+    if let Ok(v) = std::env::var(MEMORY_ENV) {
+        let bytes = parse_size(&v).ok_or_else(|| {
+            Error::Invalid(format!(
+                "{MEMORY_ENV}={v:?}: expected a size in bytes such as 4000000000, 512M or 8G"
+            ))
+        })?;
+        return Ok(Some(Budget {
+            bytes,
+            source: format!("the limit {MEMORY_ENV}={v}"),
+        }));
+    }
+    let mut best: Option<Budget> = None;
+    if let Some(b) = mem_available() {
+        best = Some(Budget {
+            bytes: b,
+            source: "available (MemAvailable)".into(),
+        });
+    }
+    if let Some(b) = cgroup_free() {
+        if best.as_ref().is_none_or(|x| b < x.bytes) {
+            best = Some(Budget {
+                bytes: b,
+                source: "left under this cgroup's memory.max".into(),
+            });
+        }
+    }
+    Ok(best)
+}
+
+fn mem_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+fn cgroup_free() -> Option<u64> {
+    let max = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok()?;
+    let max: u64 = max.trim().parse().ok()?; // "max" = no limit
+    let cur: u64 = std::fs::read_to_string("/sys/fs/cgroup/memory.current")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()?;
+    Some(max.saturating_sub(cur))
+}
+
+/// `bytes` as a short human size ("51.5 GiB").
+pub fn human(bytes: u64) -> String {
+    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut v = bytes as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < UNITS.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{bytes} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
+}
+
+/// Fails when `needed` host bytes exceed the host budget; `what` says what needs them.
+pub fn check_host(what: &str, needed: u64) -> Result<()> {
+    if let Some(b) = host_budget()? {
+        if needed > b.bytes {
+            return Err(Error::Memory(format!(
+                "{what} needs about {} of host memory; {} {}",
+                human(needed),
+                human(b.bytes),
+                if b.source.starts_with("the limit") {
+                    format!("is {}", b.source)
+                } else {
+                    format!("are {}", b.source)
+                }
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks a build of `voxels` finest voxels with per-voxel needs `need` against the host
+/// budget and, when known, the device's memory (`device` bytes, device-local heap).
+pub fn check_build(dims: &[usize], need: Need, device: Option<u64>) -> Result<()> {
+    let backend = need.backend;
+    let voxels: u64 = dims.iter().map(|&d| d as u64).product();
+    let shape: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
+    let what = format!(
+        "a build of {} voxels on the {backend} backend ({} B/voxel)",
+        shape.join("×"),
+        need.host
+    );
+    check_host(&what, voxels.saturating_mul(need.host))?;
+    if let (Some(avail), true) = (device, need.device > 0) {
+        let needed = voxels.saturating_mul(need.device);
+        if needed > avail {
+            return Err(Error::Memory(format!(
+                "a build of {} voxels needs about {} of device memory ({} B/voxel); the device has {}",
+                shape.join("×"),
+                human(needed),
+                need.device,
+                human(avail)
+            )));
+        }
+    }
+    Ok(())
+}
