@@ -5,8 +5,10 @@
 
 use hdma::backend::CpuBackend;
 use hdma::cpu::edt::Border;
+use hdma::mesh::{voxelize, Mesh, VoxelizeOptions};
 use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::volume::{Grid, Image};
+use std::path::Path;
 
 /// Grids up to this many voxels are built and verified.
 const MAX_BUILD: usize = 4096;
@@ -42,5 +44,54 @@ pub fn grid_tree(grid: &Grid, salt: usize) {
         return;
     };
     let report = hdma::verify::verify(&tree, grid);
-    assert!(report.ok(), "tree of an accepted input fails: {:?}", report.problems);
+    assert!(
+        report.ok(),
+        "tree of an accepted input fails: {:?}",
+        report.problems
+    );
+}
+
+/// The `.raw` target: the first bytes pick the extents and the voxel size a user would give
+/// on the command line, the rest is the file.
+pub fn raw(data: &[u8]) {
+    if data.len() < 4 {
+        return;
+    }
+    let axes = 2 + (data[0] & 1) as usize;
+    let dims: Vec<usize> = data[1..1 + axes].iter().map(|&b| b as usize).collect();
+    let bytes = [1, 2, 4, 8, 3, 0][(data[0] >> 1) as usize % 6];
+    let body = &data[1 + axes..];
+    if let Ok(img) = hdma::io::raw::parse_raw(Path::new("fuzz.raw"), body, &dims, bytes) {
+        image(&img, data[0] as usize >> 4);
+    }
+}
+
+/// The mesh targets: what a reader accepted is voxelized at a small resolution, then built.
+pub fn mesh(read: hdma::Result<Mesh>, data: &[u8]) {
+    let Ok(mesh) = read else {
+        return;
+    };
+    let opts = VoxelizeOptions {
+        resolution: 1 + data.len() % 12,
+        voxel_size: None,
+        conservative: data.len() % 2 == 1,
+    };
+    if let Ok(v) = voxelize(&mesh, &opts, &mut |_| {}) {
+        grid_tree(&v.grid, data.len());
+    }
+}
+
+/// The tree JSON target: the reader of `hdma verify`, `plot` and `render`, then the verifier
+/// and the plot on what it accepted, against a grid of the tree's own extents.
+pub fn tree_json(data: &[u8]) {
+    let Ok(tree) = hdma::verify::parse_tree(Path::new("fuzz.json"), data) else {
+        return;
+    };
+    let _ = hdma::export::plot::plot_svg(&tree, "fuzz");
+    let n = tree.dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    if matches!(n, Some(n) if n <= MAX_BUILD) {
+        if let Ok(grid) = Grid::from_fn(&tree.dims, |p| (p[0] + p[1] + p[2]) % 3 != 0) {
+            let _ = hdma::verify::verify(&tree, &grid);
+        }
+    }
 }

@@ -1,0 +1,406 @@
+//! Properties of the guarantees on fresh random shapes. Every run draws new shapes; a failure
+//! prints the seed, and `HDMA_SEED=<seed>` replays it.
+//!
+//! - G1–G3 hold on every level, for both algorithms, factors 2–4 and both border modes, and
+//!   the error each level claims is the one the independent verifier counts;
+//! - the GPU builds the CPU's tree, bit for bit;
+//! - a tree is the same on every run, on any number of threads;
+//! - translating the object inside a larger grid translates the tree (border mode
+//!   `background`, translations by a multiple of the coarsest scale so that the pyramid's
+//!   blocks stay aligned). Reversible trees are invariant outright. Extended trees rebuild
+//!   each coarser level from grown balls clipped to that level's grid, so they are invariant
+//!   whenever no grown sphere reaches past the original grid, which is checked first.
+use hdma::backend::CpuBackend;
+use hdma::cpu::edt::Border;
+use hdma::gpu::GpuBackend;
+use hdma::tree::{build, Algorithm, BuildOptions, SphereTree};
+use hdma::verify::verify;
+use hdma::volume::Grid;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+fn seed() -> u64 {
+    let s = std::env::var("HDMA_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
+    eprintln!("HDMA_SEED={s}");
+    s
+}
+
+/// One random shape of a random family, named for the failure message.
+fn random_shape(rng: &mut StdRng) -> (String, Grid) {
+    let three = rng.gen_bool(0.75);
+    let dims: Vec<usize> = if three {
+        (0..3).map(|_| rng.gen_range(1..26)).collect()
+    } else {
+        (0..2).map(|_| rng.gen_range(1..48)).collect()
+    };
+    let d3 = hdma::volume::dims3(&dims);
+    let family = rng.gen_range(0..5);
+    let c = |rng: &mut StdRng| -> [f64; 3] {
+        [
+            rng.gen_range(-2.0..d3[0] as f64 + 2.0),
+            rng.gen_range(-2.0..d3[1] as f64 + 2.0),
+            rng.gen_range(-2.0..d3[2] as f64 + 2.0),
+        ]
+    };
+    let dist2 = |p: [usize; 3], c: [f64; 3]| -> f64 {
+        (0..dims.len()).map(|a| (p[a] as f64 - c[a]).powi(2)).sum()
+    };
+    let (name, grid) = match family {
+        0 => {
+            // Union of balls, some crossing the border.
+            let balls: Vec<([f64; 3], f64)> = (0..rng.gen_range(1..6))
+                .map(|_| (c(rng), rng.gen_range(0.8..9.0)))
+                .collect();
+            let g = Grid::from_fn(&dims, |p| balls.iter().any(|&(c, r)| dist2(p, c) < r * r));
+            ("balls", g)
+        }
+        1 => {
+            // Noise: every voxel on with probability p.
+            let p = rng.gen_range(0.3..0.97);
+            let n: usize = dims.iter().product();
+            let data = (0..n).map(|_| rng.gen_bool(p) as u8).collect();
+            ("noise", Grid::from_data(&dims, data))
+        }
+        2 => {
+            // Hollow shell of a ball.
+            let (cc, r) = (c(rng), rng.gen_range(2.0..12.0));
+            let w = rng.gen_range(0.8..3.0);
+            let g = Grid::from_fn(&dims, |p| {
+                let d = dist2(p, cc).sqrt();
+                d < r && d > r - w
+            });
+            ("shell", g)
+        }
+        3 => {
+            // Thin structures: axis-aligned lines and one-voxel plates.
+            let k = rng.gen_range(1..5);
+            let cuts: Vec<(usize, usize)> = (0..k)
+                .map(|_| {
+                    let a = rng.gen_range(0..dims.len());
+                    (a, rng.gen_range(0..dims[a]))
+                })
+                .collect();
+            let g = Grid::from_fn(&dims, |p| cuts.iter().any(|&(a, v)| p[a] == v));
+            ("plates", g)
+        }
+        _ => {
+            // Boxes, often touching the border or filling the grid.
+            let boxes: Vec<([usize; 3], [usize; 3])> = (0..rng.gen_range(1..4))
+                .map(|_| {
+                    let mut lo = [0; 3];
+                    let mut hi = [0; 3];
+                    for a in 0..3 {
+                        let x = rng.gen_range(0..d3[a]);
+                        let y = rng.gen_range(0..d3[a]);
+                        lo[a] = x.min(y);
+                        hi[a] = x.max(y);
+                    }
+                    (lo, hi)
+                })
+                .collect();
+            let g = Grid::from_fn(&dims, |p| {
+                boxes
+                    .iter()
+                    .any(|(lo, hi)| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]))
+            });
+            ("boxes", g)
+        }
+    };
+    (format!("{name} {dims:?}"), grid.unwrap())
+}
+
+fn shapes(seed: u64, n: usize) -> Vec<(String, Grid)> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut v = Vec::new();
+    while v.len() < n {
+        let (name, g) = random_shape(&mut rng);
+        if g.count() > 0 {
+            v.push((name, g));
+        }
+    }
+    v
+}
+
+fn configs() -> Vec<BuildOptions> {
+    let mut v = Vec::new();
+    for algorithm in [Algorithm::Reversible, Algorithm::Extended] {
+        for factor in [2, 3, 4] {
+            for border in [Border::Background, Border::Ignore] {
+                v.push(BuildOptions {
+                    algorithm,
+                    factor,
+                    border,
+                    dag: false,
+                });
+            }
+        }
+    }
+    v
+}
+
+fn cpu_tree(g: &Grid, opts: &BuildOptions) -> hdma::Result<SphereTree> {
+    build(&mut CpuBackend, g, opts, &mut |_| {}).map(|(t, _)| t)
+}
+
+fn gpu() -> Option<GpuBackend> {
+    match GpuBackend::new() {
+        Ok(g) => Some(g),
+        Err(e) if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() => {
+            eprintln!("skipping GPU properties: {e}");
+            None
+        }
+        Err(e) => panic!("{e} (set HDMA_SKIP_GPU_TESTS=1 to skip the GPU tests)"),
+    }
+}
+
+#[test]
+fn guarantees_hold_on_every_level() {
+    let seed = seed();
+    let mut checked = 0;
+    for (name, g) in shapes(seed, 60) {
+        for opts in configs() {
+            let tree = match cpu_tree(&g, &opts) {
+                Ok(t) => t,
+                Err(hdma::Error::NoBackground) if g.count() == g.len() => continue,
+                Err(e) => panic!("seed {seed} {name} {opts:?}: {e}"),
+            };
+            let rep = verify(&tree, &g);
+            let at = format!("seed {seed} {name} {opts:?}");
+            assert!(rep.g1, "{at}: G1 fails: {rep:?}");
+            assert!(rep.leaves_exact, "{at}: G3 fails: {rep:?}");
+            match opts.algorithm {
+                Algorithm::Extended => assert_eq!(rep.g2, Some(true), "{at}: G2 fails: {rep:?}"),
+                Algorithm::Reversible => assert_eq!(rep.g2, None, "{at}"),
+            }
+            assert!(rep.ok(), "{at}: {rep:?}");
+            for (li, (l, r)) in tree.levels.iter().zip(&rep.levels).enumerate() {
+                assert_eq!(
+                    l.extra_voxels, r.extra,
+                    "{at}: level {li} claims {} extra voxels, the verifier counts {}",
+                    l.extra_voxels, r.extra
+                );
+            }
+            assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
+            assert_eq!(tree.levels.last().unwrap().scale, 1, "{at}");
+            // Scales grow by the factor from the leaves up; every non-root sphere has a parent.
+            for w in tree.levels.windows(2) {
+                assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
+            }
+            // The file a user writes reads back as the same tree.
+            let json = serde_json::to_vec(&tree).unwrap();
+            let back = hdma::verify::parse_tree(std::path::Path::new("t.json"), &json).unwrap();
+            assert!(back == tree, "{at}: JSON round trip changes the tree");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 60 * 6, "only {checked} trees were checked");
+}
+
+#[test]
+fn gpu_builds_the_cpu_tree() {
+    let Some(mut gpu) = gpu() else { return };
+    let seed = seed();
+    for (name, g) in shapes(seed ^ 0x9e37_79b9, 16) {
+        for opts in configs() {
+            let c = cpu_tree(&g, &opts);
+            let q = build(&mut gpu, &g, &opts, &mut |_| {}).map(|(t, _)| t);
+            match (c, q) {
+                (Ok(c), Ok(q)) => assert!(c == q, "seed {seed} {name} {opts:?}: GPU tree differs"),
+                (Err(c), Err(q)) => assert_eq!(c.to_string(), q.to_string()),
+                (c, q) => panic!(
+                    "seed {seed} {name} {opts:?}: cpu {:?}, gpu {:?}",
+                    c.err(),
+                    q.err()
+                ),
+            }
+        }
+    }
+}
+
+#[test]
+fn builds_are_deterministic() {
+    let seed = seed();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let three = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
+    let mut gpu = gpu();
+    for (name, g) in shapes(seed ^ 0x5bd1_e995, 6) {
+        for opts in configs() {
+            let Ok(a) = cpu_tree(&g, &opts) else { continue };
+            let b = one.install(|| cpu_tree(&g, &opts)).unwrap();
+            let c = three.install(|| cpu_tree(&g, &opts)).unwrap();
+            let bytes = |t: &SphereTree| serde_json::to_vec(t).unwrap();
+            assert_eq!(
+                bytes(&a),
+                bytes(&b),
+                "seed {seed} {name} {opts:?}: 1 thread differs"
+            );
+            assert_eq!(
+                bytes(&a),
+                bytes(&c),
+                "seed {seed} {name} {opts:?}: 3 threads differ"
+            );
+            if let Some(gpu) = gpu.as_mut() {
+                let x = build(gpu, &g, &opts, &mut |_| {}).unwrap().0;
+                let y = build(gpu, &g, &opts, &mut |_| {}).unwrap().0;
+                assert_eq!(
+                    bytes(&x),
+                    bytes(&y),
+                    "seed {seed} {name} {opts:?}: GPU runs differ"
+                );
+            }
+        }
+    }
+}
+
+/// `g` placed at offset `t` in a grid of extents `dims`.
+fn embed(g: &Grid, dims: &[usize], t: &[usize]) -> Grid {
+    let src = g.dims3();
+    let data = g.data();
+    Grid::from_fn(dims, |p| {
+        let q: Vec<usize> = (0..3)
+            .map(|a| {
+                if a < t.len() {
+                    p[a].wrapping_sub(t[a])
+                } else {
+                    p[a]
+                }
+            })
+            .collect();
+        (0..3).all(|a| q[a] < src[a]) && data[q[0] + src[0] * (q[1] + src[1] * q[2])] != 0
+    })
+    .unwrap()
+}
+
+/// Whether every sphere of `tree` lies inside the box of the voxel centres of `dims`: then no
+/// grown ball was clipped by a level's grid.
+fn inside_grid(tree: &SphereTree, dims: &[usize]) -> bool {
+    tree.levels.iter().all(|l| {
+        l.spheres.iter().all(|s| {
+            (0..dims.len()).all(|a| {
+                s.center[a] - s.radius >= 0.0 && s.center[a] + s.radius <= (dims[a] - 1) as f64
+            })
+        })
+    })
+}
+
+/// Checks that `big` is `small` translated by `t` (sphere for sphere, parents included).
+fn assert_translated(small: &SphereTree, big: &SphereTree, t: &[usize], at: &str) {
+    assert_eq!(
+        small.levels.len(),
+        big.levels.len(),
+        "{at}: number of levels"
+    );
+    for (li, (a, b)) in small.levels.iter().zip(&big.levels).enumerate() {
+        assert_eq!(a.scale, b.scale, "{at}: level {li} scale");
+        assert_eq!(
+            a.spheres.len(),
+            b.spheres.len(),
+            "{at}: level {li} sphere count"
+        );
+        for (si, (x, y)) in a.spheres.iter().zip(&b.spheres).enumerate() {
+            let here = format!("{at}: level {li} sphere {si}");
+            assert_eq!(x.parent, y.parent, "{here}: parent");
+            assert_eq!(x.r2, y.r2, "{here}: r2");
+            assert!(
+                (x.radius - y.radius).abs() <= 1e-9 * (1.0 + x.radius),
+                "{here}: radius {} vs {}",
+                x.radius,
+                y.radius
+            );
+            for ax in 0..t.len() {
+                assert_eq!(x.center[ax] + t[ax] as f64, y.center[ax], "{here}: centre");
+                assert_eq!(
+                    x.grid[ax] as u64 + t[ax] as u64 / a.scale,
+                    y.grid[ax] as u64,
+                    "{here}: grid"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn translating_the_object_translates_the_tree() {
+    let seed = seed();
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x27d4_eb2f);
+    let mut cases: Vec<(String, Grid)> = shapes(seed ^ 0x27d4_eb2f, 16);
+    // The same kind of shapes with a margin, where extended trees are less often clipped.
+    for (name, g) in shapes(seed ^ 0x1656_67b1, 8) {
+        let m = g.dims().iter().max().unwrap() / 2;
+        let dims: Vec<usize> = g.dims().iter().map(|&n| n + 2 * m).collect();
+        let off = vec![m; dims.len()];
+        cases.push((format!("{name} with margin {m}"), embed(&g, &dims, &off)));
+    }
+    // An object well inside its grid, so that the extended case is exercised every run.
+    cases.push((
+        "centred ball".into(),
+        hdma::shapes::parse_shape("ball:9")
+            .map(|g| embed(&g, &[40, 40, 40], &[15, 15, 15]))
+            .unwrap(),
+    ));
+    let mut extended_compared = 0;
+    let mut centred_compared = false;
+    for (name, g) in &cases {
+        for factor in [2, 3, 4] {
+            for algorithm in [Algorithm::Reversible, Algorithm::Extended] {
+                let opts = BuildOptions {
+                    algorithm,
+                    factor,
+                    border: Border::Background,
+                    dag: false,
+                };
+                let small = cpu_tree(g, &opts).unwrap();
+                if algorithm == Algorithm::Extended && !inside_grid(&small, g.dims()) {
+                    continue;
+                }
+                // Translations by multiples of the coarsest scale keep the blocks aligned; the
+                // far side gets any padding. Grids stay below ~4M voxels.
+                let top = small.levels[0].scale as usize;
+                let most = if top >= 32 { 1 } else { 2 };
+                let mut t: Vec<usize> = g
+                    .dims()
+                    .iter()
+                    .map(|_| top * rng.gen_range(0..=most))
+                    .collect();
+                let mut dims: Vec<usize> = g
+                    .dims()
+                    .iter()
+                    .zip(&t)
+                    .map(|(&n, &ti)| n + ti + rng.gen_range(0..=top.min(9)))
+                    .collect();
+                for a in 0..t.len() {
+                    if dims.iter().product::<usize>() > 4 << 20 {
+                        dims[a] -= t[a];
+                        t[a] = 0;
+                    }
+                }
+                let big = cpu_tree(&embed(g, &dims, &t), &opts).unwrap();
+                let at = format!("seed {seed} {name} {opts:?} translated by {t:?} into {dims:?}");
+                assert_translated(&small, &big, &t, &at);
+                if algorithm == Algorithm::Extended {
+                    extended_compared += 1;
+                    centred_compared |= name == "centred ball";
+                }
+            }
+        }
+    }
+    assert!(
+        centred_compared,
+        "the centred ball's extended tree reaches past its grid: the test compares no extended tree"
+    );
+    eprintln!("extended trees compared: {extended_compared}");
+}
