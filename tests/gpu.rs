@@ -667,3 +667,38 @@ fn timings_256() {
 fn large_volume_bunny_512() {
     time_volume(&data_dir().join("volgallery/bunny-512.vol"), true);
 }
+
+#[test]
+fn device_lost_mid_build_ends_the_build_with_an_error() {
+    if context().is_none() {
+        return;
+    }
+    let (device, queue) = user_device();
+    let ctx = Arc::new(GpuContext::from_device(device, queue).expect("context"));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let worker_ctx = ctx.clone();
+    std::thread::spawn(move || {
+        let mut gpu = GpuBackend::with_context(worker_ctx.clone()).expect("backend");
+        let g = hdma::shapes::parse_shape("balls:48").unwrap();
+        let mut levels = 0;
+        // The device goes away once the first coarser level is under way.
+        let r = hdma::tree::build(
+            &mut gpu,
+            &g,
+            &hdma::tree::BuildOptions::default(),
+            &mut |_| {
+                levels += 1;
+                if levels == 2 {
+                    worker_ctx.device().destroy();
+                }
+            },
+        );
+        let _ = tx.send((levels, r.map(|_| ()).map_err(|e| e.to_string())));
+    });
+    let (levels, r) = rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("the build hangs after the device was lost");
+    assert!(levels >= 2, "the build ended before the device was lost");
+    let msg = r.expect_err("a build on a lost device must fail");
+    assert!(msg.starts_with("GPU: device lost"), "{msg}");
+}

@@ -402,7 +402,14 @@ impl GpuBackend {
         let r = f(self);
         let ve = pollster::block_on(val.pop());
         let oe = pollster::block_on(oom.pop());
-        // A lost device explains any validation error that follows it.
+        // A lost device explains any validation error that follows it; its callback only
+        // runs when the device is polled.
+        if ve.is_some() || oe.is_some() || r.is_err() {
+            let _ = ctx.device.poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: Some(Duration::from_secs(5)),
+            });
+        }
         ctx.check_faults()?;
         if let Some(e) = ve {
             return Err(Error::Gpu(format!("validation: {}", one_line(&e))));

@@ -163,7 +163,12 @@ impl GpuContext {
         let f = faults.clone();
         device.set_device_lost_callback(move |reason, msg| {
             if let Ok(mut g) = f.lock() {
-                g.lost = Some(format!("device lost ({reason:?}): {msg}").replace('\n', " "));
+                let msg = msg.trim();
+                g.lost = Some(if msg.is_empty() {
+                    format!("device lost ({reason:?})")
+                } else {
+                    format!("device lost ({reason:?}): {msg}").replace('\n', " ")
+                });
             }
         });
         let f = faults.clone();
