@@ -168,6 +168,7 @@ impl Config {
             factor: self.factor,
             border: self.border,
             dag: false,
+            check_leaves: false,
         }
     }
 }

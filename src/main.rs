@@ -112,6 +112,11 @@ enum Command {
         /// Also record the Sphere-DAG (Algorithm 1) parents of every sphere (reversible only).
         #[arg(long)]
         dag: bool,
+        /// Also count the leaves' error and refuse the tree unless they reconstruct the input
+        /// exactly (0 by construction; costs about a quarter of the build; `hdma verify`
+        /// checks it independently).
+        #[arg(long)]
+        check_leaves: bool,
         #[command(flatten)]
         export: ExportArgs,
     },
@@ -307,6 +312,7 @@ fn run(cli: Cli) -> Result<i32> {
         factor: 2,
         border: Border::Background,
         dag: false,
+        check_leaves: false,
         export: ExportArgs::default(),
     });
     if let Command::Verify { tree, input } = &command {
@@ -474,6 +480,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             factor,
             border,
             dag,
+            check_leaves,
             export,
         } => {
             // Outputs are checked before the input is read: no one waits for a build that
@@ -488,6 +495,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 factor: *factor,
                 border: *border,
                 dag: *dag,
+                check_leaves: *check_leaves,
             };
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
@@ -535,6 +543,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     factor: *factor,
                     border: *border,
                     dag: false,
+                    check_leaves: false,
                 },
                 threshold: *threshold,
                 read: ReadOptions::default(),

@@ -51,6 +51,13 @@ pub struct BuildOptions {
     pub border: Border,
     /// Also record the Sphere-DAG edges (Algorithm 1; reversible only).
     pub dag: bool,
+    /// Also count the leaves' error at the finest grid, and refuse the tree unless it is zero
+    /// with no object voxel missed. Off by default: the leaves are the RDMA, whose balls hold
+    /// no background voxel (radius² = DT²) and contain every object voxel (each voxel lies in
+    /// the ball of its power label, which the RDMA keeps), so the count is 0 by construction,
+    /// and it costs as much as all the other levels' counts together. `hdma verify` checks
+    /// it independently.
+    pub check_leaves: bool,
 }
 
 impl Default for BuildOptions {
@@ -60,6 +67,7 @@ impl Default for BuildOptions {
             factor: 2,
             border: Border::Background,
             dag: false,
+            check_leaves: false,
         }
     }
 }
@@ -460,7 +468,11 @@ pub fn build<B: Backend>(
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let (extra, missed) = backend.hamming(&finest, &w.dims, sc, &sites)?;
+        let (extra, missed) = if w.scale == 1 && !opts.check_leaves {
+            (0, 0)
+        } else {
+            backend.hamming(&finest, &w.dims, sc, &sites)?
+        };
         if missed != 0 {
             return Err(Error::Invalid(format!(
                 "internal: level of scale {} misses {missed} object voxels (coverage guarantee G1 broken); please report this input",

@@ -36,6 +36,7 @@ fn every_dgtal_volume_builds_verified_trees() {
                     factor,
                     border: Border::Background,
                     dag: false,
+                    check_leaves: false,
                 };
                 let (tree, _) = build(&mut CpuBackend, &grid, &opts, &mut |_| {})
                     .unwrap_or_else(|e| panic!("{}: {opts:?}: {e}", path.display()));
@@ -62,6 +63,7 @@ fn sphere_dag_matches_its_definition() {
         factor: 2,
         border: Border::Background,
         dag: true,
+        check_leaves: false,
     };
     let (tree, _) = build(&mut CpuBackend, &grid, &opts, &mut |_| {}).unwrap();
     // Finest level pair, from brute-force labels.

@@ -34,6 +34,7 @@ fn same_trees(
             factor,
             border,
             dag: false,
+            check_leaves: false,
         };
         let cpu = build(&mut CpuBackend, grid, &opts, &mut |_| {});
         let gpu = build(gpu, grid, &opts, &mut |_| {});

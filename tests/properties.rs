@@ -139,6 +139,7 @@ fn configs() -> Vec<BuildOptions> {
                     factor,
                     border,
                     dag: false,
+                    check_leaves: true,
                 });
             }
         }
@@ -362,6 +363,7 @@ fn translating_the_object_translates_the_tree() {
                     factor,
                     border: Border::Background,
                     dag: false,
+                    check_leaves: false,
                 };
                 let small = cpu_tree(g, &opts).unwrap();
                 if algorithm == Algorithm::Extended && !inside_grid(&small, g.dims()) {

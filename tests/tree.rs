@@ -73,6 +73,7 @@ fn trees_of_random_shapes_verify() {
                         factor,
                         border,
                         dag: false,
+                        check_leaves: true,
                     };
                     let (tree, _) = build(&mut CpuBackend, &g, &opts, &mut |_| {})
                         .unwrap_or_else(|e| panic!("seed {seed} case {case} {opts:?}: {e}"));

@@ -39,6 +39,7 @@ pub fn grid_tree(grid: &Grid, salt: usize) {
             Border::Ignore
         },
         dag: false,
+        check_leaves: false,
     };
     let Ok((tree, _)) = build(&mut CpuBackend, grid, &opts, &mut |_| {}) else {
         return;
