@@ -89,6 +89,23 @@ pub fn tree_json(data: &[u8]) {
         return;
     };
     let _ = hdma::export::plot::plot_svg(&tree, "fuzz");
+    // What a library user or `render` does with a tree read from a file.
+    let _ = hdma::layout::flatten(&tree);
+    let world = hdma::export::World::default();
+    let _ = hdma::export::choose_level(&tree, Some(8));
+    for level in 0..tree.levels.len().min(4) {
+        let _ = hdma::export::level_spheres(&tree, level, &world);
+    }
+    if tree.levels.iter().map(|l| l.spheres.len()).sum::<usize>() <= 4096 {
+        let opts = hdma::export::sph::SphOptions {
+            branch: None,
+            levels: None,
+        };
+        if let Ok(sph) = hdma::export::sph::to_sph(&tree, &world, &opts) {
+            let mut out = Vec::new();
+            let _ = hdma::export::sph::write_sph(&mut out, Path::new("fuzz.sph"), &sph);
+        }
+    }
     let n = tree.dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
     if matches!(n, Some(n) if n <= MAX_BUILD) {
         if let Ok(grid) = Grid::from_fn(&tree.dims, |p| (p[0] + p[1] + p[2]) % 3 != 0) {
