@@ -71,6 +71,36 @@ struct Output {
     force: bool,
 }
 
+/// The options of a tree build, shared by `build` and `batch`.
+#[derive(Args, Clone)]
+struct TreeArgs {
+    #[arg(long, default_value = "extended")]
+    algorithm: Algorithm,
+    /// Pyramid factor (≥ 2).
+    #[arg(long, default_value_t = 2)]
+    factor: usize,
+    /// background: outside the grid is background; ignore: only in-grid background counts.
+    #[arg(long, default_value = "background")]
+    border: Border,
+    /// Also count the leaves' error and refuse the tree unless they reconstruct the input
+    /// exactly (0 by construction; costs about a quarter of the build; `hdma verify` checks it
+    /// independently).
+    #[arg(long)]
+    check_leaves: bool,
+}
+
+impl TreeArgs {
+    fn options(&self, dag: bool) -> BuildOptions {
+        BuildOptions {
+            algorithm: self.algorithm,
+            factor: self.factor,
+            border: self.border,
+            dag,
+            check_leaves: self.check_leaves,
+        }
+    }
+}
+
 #[derive(Subcommand, Clone)]
 enum Command {
     /// Squared Euclidean distance transform: little-endian u32 per voxel, x fastest.
@@ -102,21 +132,11 @@ enum Command {
         /// Replace the output file if it exists.
         #[arg(long)]
         force: bool,
-        #[arg(long, default_value = "extended")]
-        algorithm: Algorithm,
-        /// Pyramid factor (≥ 2).
-        #[arg(long, default_value_t = 2)]
-        factor: usize,
-        #[arg(long, default_value = "background")]
-        border: Border,
+        #[command(flatten)]
+        tree: TreeArgs,
         /// Also record the Sphere-DAG (Algorithm 1) parents of every sphere (reversible only).
         #[arg(long)]
         dag: bool,
-        /// Also count the leaves' error and refuse the tree unless they reconstruct the input
-        /// exactly (0 by construction; costs about a quarter of the build; `hdma verify`
-        /// checks it independently).
-        #[arg(long)]
-        check_leaves: bool,
         #[command(flatten)]
         export: ExportArgs,
     },
@@ -129,12 +149,9 @@ enum Command {
         /// Folder for the trees (NAME.json) and the summary (JSON lines).
         #[arg(long)]
         out_dir: PathBuf,
-        #[arg(long, default_value = "extended")]
-        algorithm: Algorithm,
-        #[arg(long, default_value_t = 2)]
-        factor: usize,
-        #[arg(long, default_value = "background")]
-        border: Border,
+        #[command(flatten)]
+        tree: TreeArgs,
+        /// Foreground = voxel value > threshold.
         #[arg(long, default_value_t = 0)]
         threshold: u64,
         /// Process only shard I of N of the sorted input list (e.g. 3/16 for a Slurm array task).
@@ -297,24 +314,13 @@ fn error_line(e: &anyhow::Error) -> String {
 }
 
 fn run(cli: Cli) -> Result<i32> {
-    let command = cli.command.unwrap_or(Command::Build {
-        input: Input {
-            input: None,
-            shape: None,
-            threshold: 0,
-            raw_dims: None,
-            raw_bytes: None,
-            mesh: MeshArgs::default(),
-        },
-        out: None,
-        force: false,
-        algorithm: Algorithm::Extended,
-        factor: 2,
-        border: Border::Background,
-        dag: false,
-        check_leaves: false,
-        export: ExportArgs::default(),
-    });
+    // No command: `hdma build` with its defaults (the built-in object).
+    let command = match cli.command {
+        Some(c) => c,
+        None => Cli::parse_from(["hdma", "build"])
+            .command
+            .expect("`build` parses"),
+    };
     if let Command::Verify { tree, input } = &command {
         return verify_cmd(tree, input);
     }
@@ -476,11 +482,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             input,
             out,
             force,
-            algorithm,
-            factor,
-            border,
+            tree: tree_args,
             dag,
-            check_leaves,
             export,
         } => {
             // Outputs are checked before the input is read: no one waits for a build that
@@ -490,13 +493,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 check_output(o, &input.input, *force)?;
             }
             let (grid, name, _, mesh_world) = load_build(input)?;
-            let opts = BuildOptions {
-                algorithm: *algorithm,
-                factor: *factor,
-                border: *border,
-                dag: *dag,
-                check_leaves: *check_leaves,
-            };
+            let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
                 || (grid.len() >= 1 << 24 && std::io::IsTerminal::is_terminal(&std::io::stderr()));
@@ -521,9 +518,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
         Command::Batch {
             inputs,
             out_dir,
-            algorithm,
-            factor,
-            border,
+            tree: tree_args,
             threshold,
             shard,
             force,
@@ -538,13 +533,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             let opts = hdma::batch::BatchOptions {
                 out_dir: out_dir.clone(),
-                build: BuildOptions {
-                    algorithm: *algorithm,
-                    factor: *factor,
-                    border: *border,
-                    dag: false,
-                    check_leaves: false,
-                },
+                build: tree_args.options(false),
                 threshold: *threshold,
                 read: ReadOptions::default(),
                 force: *force,
