@@ -9,7 +9,6 @@
 use std::collections::BTreeSet;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use hdma::cpu::edt::{edt, edt_brute, Border};
 use hdma::cpu::envelope::{Scale, INF, NONE};
@@ -26,23 +25,11 @@ use rand::{Rng, SeedableRng};
 // Seeds and reporting
 // ---------------------------------------------------------------------------------------------
 
-/// The run's base seed: `HDMA_SEED` when set, else the system time (printed once).
+mod common;
+
+/// The run's base seed (`HDMA_SEED` replays it).
 fn base_seed() -> u64 {
-    static SEED: OnceLock<u64> = OnceLock::new();
-    *SEED.get_or_init(|| {
-        let s = match std::env::var("HDMA_SEED") {
-            Ok(v) => v
-                .trim()
-                .parse()
-                .expect("HDMA_SEED must be an unsigned integer"),
-            Err(_) => std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos() as u64,
-        };
-        eprintln!("cpu_exact: HDMA_SEED={s}");
-        s
-    })
+    common::seed()
 }
 
 /// A generator for one test, derived from the base seed and the test's name.

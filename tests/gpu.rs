@@ -12,39 +12,16 @@ use hdma::Error;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 // ---- harness -----------------------------------------------------------------------------
 
-fn context() -> Option<Arc<GpuContext>> {
-    static CTX: OnceLock<Result<Arc<GpuContext>, String>> = OnceLock::new();
-    let r = CTX.get_or_init(|| GpuContext::new().map(Arc::new).map_err(|e| e.to_string()));
-    match r {
-        Ok(c) => Some(c.clone()),
-        Err(e) if std::env::var("HDMA_SKIP_GPU_TESTS").as_deref() == Ok("1") => {
-            eprintln!("skipping GPU test (HDMA_SKIP_GPU_TESTS=1): {e}");
-            None
-        }
-        Err(e) => panic!("{e} (set HDMA_SKIP_GPU_TESTS=1 to skip the GPU tests)"),
-    }
-}
-
-fn gpu() -> Option<GpuBackend> {
-    let ctx = context()?;
-    Some(GpuBackend::with_context(ctx).expect("backend"))
-}
+mod common;
+use common::{gpu, gpu_context as context};
 
 /// A fresh seed (or `HDMA_SEED`), printed so that a failure can be replayed.
 fn rng(test: &str) -> (StdRng, u64) {
-    let seed = std::env::var("HDMA_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(1)
-        });
+    let seed = common::seed();
     eprintln!("{test}: seed {seed} (replay with HDMA_SEED={seed})");
     (StdRng::seed_from_u64(seed), seed)
 }
@@ -701,4 +678,43 @@ fn device_lost_mid_build_ends_the_build_with_an_error() {
     assert!(levels >= 2, "the build ended before the device was lost");
     let msg = r.expect_err("a build on a lost device must fail");
     assert!(msg.starts_with("GPU: device lost"), "{msg}");
+}
+
+#[test]
+fn one_context_serves_several_threads_at_once() {
+    let Some(ctx) = context() else { return };
+    // Small shapes: many read-backs per second, so that map callbacks often fire in another
+    // thread's poll.
+    let shapes = ["balls:14", "torus:16", "ellipsoid:12", "ring:30x20"];
+    let trees: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = shapes
+            .iter()
+            .map(|spec| {
+                let ctx = ctx.clone();
+                s.spawn(move || {
+                    let mut gpu = GpuBackend::with_context(ctx).expect("backend");
+                    let g = hdma::shapes::parse_shape(spec).unwrap();
+                    let opts = hdma::tree::BuildOptions::default();
+                    (0..25)
+                        .map(|_| hdma::tree::build(&mut gpu, &g, &opts, &mut |_| {}).map(|t| t.0))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (spec, runs) in shapes.iter().zip(trees) {
+        let g = hdma::shapes::parse_shape(spec).unwrap();
+        let opts = hdma::tree::BuildOptions::default();
+        let cpu = hdma::tree::build(&mut CpuBackend, &g, &opts, &mut |_| {})
+            .unwrap()
+            .0;
+        for r in runs {
+            let t = r.unwrap_or_else(|e| panic!("{spec}: {e}"));
+            assert!(
+                t == cpu,
+                "{spec}: a GPU tree built beside other threads differs"
+            );
+        }
+    }
 }

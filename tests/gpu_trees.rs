@@ -8,16 +8,8 @@ use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::volume::Grid;
 use std::path::Path;
 
-fn gpu() -> Option<GpuBackend> {
-    match GpuBackend::new() {
-        Ok(g) => Some(g),
-        Err(e) if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() => {
-            eprintln!("skipping GPU tests: {e}");
-            None
-        }
-        Err(e) => panic!("{e} (set HDMA_SKIP_GPU_TESTS=1 to skip the GPU tests)"),
-    }
-}
+mod common;
+use common::gpu;
 
 fn same_trees(
     gpu: &mut GpuBackend,
@@ -130,15 +122,7 @@ fn volgallery_samples() {
 #[test]
 fn random_and_odd_shapes() {
     let Some(mut g) = gpu() else { return };
-    let seed: u64 = std::env::var("HDMA_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos() as u64
-        });
+    let seed = common::seed();
     use rand::{Rng, SeedableRng};
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut shapes: Vec<(String, Grid)> = vec![

@@ -1,6 +1,7 @@
 //! The flat GPU layout of a tree: the Rust and WGSL structs agree (naga's layout), children
 //! are contiguous, f32 spheres contain the f64 ones, and a WGSL kernel reading the buffers
 //! finds every child inside its parent.
+mod common;
 use hdma::backend::CpuBackend;
 use hdma::layout::{flatten, upload, LevelRange, Node, NODE_WGSL};
 use hdma::tree::{build, BuildOptions};
@@ -121,10 +122,8 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
 
 #[test]
 fn a_wgsl_kernel_reads_the_flat_tree() {
-    let ctx = match hdma::gpu::GpuContext::new() {
-        Ok(c) => c,
-        Err(_) if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() => return,
-        Err(e) => panic!("{e}"),
+    let Some(ctx) = common::gpu_context() else {
+        return;
     };
     let t = tree();
     let (bufs, nodes, _) = upload(&ctx, &t).unwrap();

@@ -12,26 +12,14 @@
 //!   whenever no grown sphere reaches past the original grid, which is checked first.
 use hdma::backend::CpuBackend;
 use hdma::cpu::edt::Border;
-use hdma::gpu::GpuBackend;
 use hdma::tree::{build, Algorithm, BuildOptions, SphereTree};
 use hdma::verify::verify;
 use hdma::volume::Grid;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-fn seed() -> u64 {
-    let s = std::env::var("HDMA_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos() as u64
-        });
-    eprintln!("HDMA_SEED={s}");
-    s
-}
+mod common;
+use common::{gpu, seed};
 
 /// One random shape of a random family, named for the failure message.
 fn random_shape(rng: &mut StdRng) -> (String, Grid) {
@@ -149,17 +137,6 @@ fn configs() -> Vec<BuildOptions> {
 
 fn cpu_tree(g: &Grid, opts: &BuildOptions) -> hdma::Result<SphereTree> {
     build(&mut CpuBackend, g, opts, &mut |_| {}).map(|(t, _)| t)
-}
-
-fn gpu() -> Option<GpuBackend> {
-    match GpuBackend::new() {
-        Ok(g) => Some(g),
-        Err(e) if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() => {
-            eprintln!("skipping GPU properties: {e}");
-            None
-        }
-        Err(e) => panic!("{e} (set HDMA_SKIP_GPU_TESTS=1 to skip the GPU tests)"),
-    }
 }
 
 #[test]

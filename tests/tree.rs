@@ -6,17 +6,8 @@ use hdma::verify::verify;
 use hdma::volume::Grid;
 use rand::{Rng, SeedableRng};
 
-fn seed() -> u64 {
-    std::env::var("HDMA_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos() as u64
-        })
-}
+mod common;
+use common::seed;
 
 fn random_balls(dims: &[usize], n: usize, rng: &mut impl Rng) -> Grid {
     let d3 = hdma::volume::dims3(dims);

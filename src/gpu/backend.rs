@@ -358,17 +358,29 @@ impl GpuBackend {
             let _ = tx.send(r);
         });
         self.wait(idx)?;
-        let r = match rx.try_recv() {
-            Ok(r) => r,
-            Err(_) => {
-                dev.poll(wgpu::PollType::Wait {
-                    submission_index: None,
-                    timeout: self.timeout,
-                })
-                .map_err(|e| Error::Gpu(format!("waiting for a buffer map: {e}")))?;
-                self.ctx.check_faults()?;
-                rx.try_recv()
-                    .map_err(|_| Error::Gpu("buffer map never completed".into()))?
+        // The map callback runs inside whichever thread polls the device next: when another
+        // thread shares the context, it may be that thread, a little later. So poll and wait
+        // on the channel until the callback arrives, a fault shows, or the timeout passes.
+        let deadline = Instant::now() + self.timeout.unwrap_or(Duration::from_secs(1800));
+        let r = loop {
+            match rx.try_recv() {
+                Ok(r) => break r,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    return Err(Error::Gpu("a buffer map was dropped".into()))
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => {}
+            }
+            dev.poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: self.timeout,
+            })
+            .map_err(|e| Error::Gpu(format!("waiting for a buffer map: {e}")))?;
+            self.ctx.check_faults()?;
+            if let Ok(r) = rx.recv_timeout(Duration::from_millis(2)) {
+                break r;
+            }
+            if Instant::now() > deadline {
+                return Err(Error::Gpu("buffer map never completed".into()));
             }
         };
         r.map_err(|e| Error::Gpu(format!("mapping a read-back buffer: {e}")))?;

@@ -1,0 +1,52 @@
+//! Helpers shared by the test files (each includes this with `mod common;`): the run's random
+//! seed and the rule for GPU tests.
+#![allow(dead_code)]
+
+use std::sync::{Arc, OnceLock};
+
+use hdma::gpu::{GpuBackend, GpuContext};
+
+/// The run's seed: `HDMA_SEED` when set (to replay a failure), else the system time. Printed
+/// once per test binary, so a failing run shows it.
+pub fn seed() -> u64 {
+    static SEED: OnceLock<u64> = OnceLock::new();
+    *SEED.get_or_init(|| {
+        let s = match std::env::var("HDMA_SEED") {
+            Ok(v) => v
+                .trim()
+                .parse()
+                .expect("HDMA_SEED must be an unsigned integer"),
+            Err(_) => std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64,
+        };
+        eprintln!("HDMA_SEED={s}");
+        s
+    })
+}
+
+/// Whether GPU tests may be skipped when no adapter exists (`HDMA_SKIP_GPU_TESTS` set to
+/// anything but `0`); otherwise a missing adapter fails them.
+pub fn may_skip_gpu() -> bool {
+    std::env::var("HDMA_SKIP_GPU_TESTS").is_ok_and(|v| !v.is_empty() && v != "0")
+}
+
+/// The test binary's GPU context, or `None` (with a note) when there is no adapter and
+/// [`may_skip_gpu`]; panics naming the way out otherwise.
+pub fn gpu_context() -> Option<Arc<GpuContext>> {
+    static CTX: OnceLock<Result<Arc<GpuContext>, String>> = OnceLock::new();
+    match CTX.get_or_init(|| GpuContext::new().map(Arc::new).map_err(|e| e.to_string())) {
+        Ok(c) => Some(c.clone()),
+        Err(e) if may_skip_gpu() => {
+            eprintln!("skipping GPU test (HDMA_SKIP_GPU_TESTS): {e}");
+            None
+        }
+        Err(e) => panic!("{e} (set HDMA_SKIP_GPU_TESTS=1 to skip the GPU tests)"),
+    }
+}
+
+/// A GPU backend on [`gpu_context`].
+pub fn gpu() -> Option<GpuBackend> {
+    Some(GpuBackend::with_context(gpu_context()?).expect("GPU backend"))
+}
