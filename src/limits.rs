@@ -155,3 +155,44 @@ pub fn check_build(dims: &[usize], need: Need, device: Option<u64>) -> Result<()
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_parse_with_binary_suffixes() {
+        assert_eq!(parse_size("123"), Some(123));
+        assert_eq!(parse_size("64K"), Some(64 << 10));
+        assert_eq!(parse_size("1.5G"), Some(3 << 29));
+        assert_eq!(parse_size("2GiB"), Some(2 << 30));
+        assert_eq!(parse_size(" 8m "), Some(8 << 20));
+        assert_eq!(parse_size("1T"), Some(1 << 40));
+        for bad in ["", "G", "lots", "-1G", "1X", "nan"] {
+            assert_eq!(parse_size(bad), None, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn human_sizes() {
+        assert_eq!(human(512), "512 B");
+        assert_eq!(human(3 << 20), "3.0 MiB");
+        assert_eq!(human(51 << 30), "51.0 GiB");
+    }
+
+    #[test]
+    fn a_build_beyond_the_device_memory_is_refused_with_the_size_needed() {
+        let need = Need {
+            backend: "gpu",
+            host: 0,
+            device: 32,
+        };
+        let e = check_build(&[256, 256, 256], need, Some(256 << 20)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "not enough memory: a build of 256×256×256 voxels needs about 512.0 MiB of device memory (32 B/voxel); the device has 256.0 MiB"
+        );
+        assert!(check_build(&[256, 256, 256], need, Some(1 << 30)).is_ok());
+        assert!(check_build(&[256, 256, 256], need, None).is_ok());
+    }
+}
