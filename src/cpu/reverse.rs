@@ -149,20 +149,29 @@ pub fn object_bits(d: [usize; 3], axis: usize, object: &[u8]) -> Vec<u32> {
     let lines = line_count(d, axis);
     let nw = n.div_ceil(32);
     let mut bits = vec![0u32; nw * lines];
-    bits.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let (w, l) = (i / lines, i % lines);
-        let line = line_of(d, axis, l);
-        let mut word = 0u32;
+    // The kernel's words (one thread each) row by row: row w holds word w of every line. When
+    // the lines run along the last axis, line l starts at voxel l, so a row reads each plane
+    // k in order instead of gathering across planes.
+    let consecutive = axis == 2 || (axis == 1 && d[2] == 1);
+    bits.par_chunks_mut(lines).enumerate().for_each(|(w, row)| {
         for b in 0..32 {
             let k = 32 * w + b;
             if k >= n {
                 break;
             }
-            if object[line.base + k * line.stride] != 0 {
-                word |= 1 << b;
+            if consecutive {
+                let stride = if axis == 2 { d[0] * d[1] } else { d[0] };
+                let plane = &object[k * stride..k * stride + lines];
+                for (o, &v) in row.iter_mut().zip(plane) {
+                    *o |= ((v != 0) as u32) << b;
+                }
+            } else {
+                for (l, o) in row.iter_mut().enumerate() {
+                    let line = line_of(d, axis, l);
+                    *o |= ((object[line.base + k * line.stride] != 0) as u32) << b;
+                }
             }
         }
-        *o = word;
     });
     bits
 }
