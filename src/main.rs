@@ -83,7 +83,7 @@ struct TreeArgs {
     #[arg(long, default_value = "background")]
     border: Border,
     /// Also count the leaves' error and refuse the tree unless they reconstruct the input
-    /// exactly (0 by construction; costs about a quarter of the build; `hdma verify` checks it
+    /// exactly (0 by construction; adds 15–20 % to a build; `hdma verify` checks it
     /// independently).
     #[arg(long)]
     check_leaves: bool,
