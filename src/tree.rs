@@ -55,8 +55,8 @@ pub struct BuildOptions {
     /// with no object voxel missed. Off by default: the leaves are the RDMA, whose balls hold
     /// no background voxel (radius² = DT²) and contain every object voxel (each voxel lies in
     /// the ball of its power label, which the RDMA keeps), so the count is 0 by construction,
-    /// and it costs a third to a half of all the levels' counts (15–20 % of a build). `hdma verify` checks
-    /// it independently.
+    /// and it costs a third to a half of all the levels' counts (15–20 % of a build).
+    /// `hdma verify` checks it independently.
     pub check_leaves: bool,
 }
 
