@@ -138,11 +138,8 @@ fn panel(out: &mut String, x0: f64, title: &str, ylabel: &str, series: &[Series]
         }
         if series.len() > 1 || !se.label.is_empty() {
             let ly = PAD_T + 14.0 + 14.0 * k as f64;
-            let lx = if log {
-                x0 + PAD_L + pw - 150.0
-            } else {
-                x0 + PAD_L + pw - 150.0
-            };
+            // The legend sits in the top-right corner of either panel.
+            let lx = x0 + PAD_L + pw - 150.0;
             out.push_str(&format!(
                 "<line x1=\"{lx:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\">{}</text>\n",
                 ly - 4.0,
