@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 KEEP=${KEEP:-200}
 MAX_LEN=${MAX_LEN:-1024}
-bin=target/x86_64-unknown-linux-gnu/release
+bin=target/$(rustc -vV | sed -n 's/^host: //p')/release
 for t in ${TARGETS:-$(cargo +nightly fuzz list)}; do
   [ -d corpus-work/$t ] || continue
   tmp=$(mktemp -d)

@@ -2,7 +2,7 @@
 # Runs every fuzz target for SECONDS (default 600) each, JOBS (default 2) at a time, on a
 # working copy of the seed corpus (fuzz/corpus-work, not committed). Needs the nightly
 # toolchain and cargo-fuzz (`cargo install cargo-fuzz`). Crashes land in fuzz/artifacts/T/;
-# each one becomes a case in tests/fuzz_regressions.rs. The last stats line of every target
+# copy each into fuzz/corpus/T/, which tests/fuzz_corpus.rs replays in `cargo test`. The last stats line of every target
 # is printed at the end (execs, coverage, corpus size).
 set -euo pipefail
 cd "$(dirname "$0")"

@@ -31,7 +31,9 @@ pub fn parse_size(s: &str) -> Option<u64> {
     let t = s.trim();
     let t = t
         .strip_suffix("iB")
+        .or_else(|| t.strip_suffix("ib"))
         .or_else(|| t.strip_suffix('B'))
+        .or_else(|| t.strip_suffix('b'))
         .unwrap_or(t);
     let (num, mult) = match t.chars().last()? {
         'k' | 'K' => (&t[..t.len() - 1], 1u64 << 10),
@@ -47,7 +49,10 @@ pub fn parse_size(s: &str) -> Option<u64> {
 /// Host memory this process may plan with: `HDMA_MEMORY_LIMIT` when set, else the smaller of
 /// the cgroup's remaining memory and the kernel's `MemAvailable`; `None` when nothing says.
 pub fn host_budget() -> Result<Option<Budget>> {
-    if let Ok(v) = std::env::var(MEMORY_ENV) {
+    if let Some(v) = std::env::var(MEMORY_ENV)
+        .ok()
+        .filter(|v| !v.trim().is_empty())
+    {
         let bytes = parse_size(&v).ok_or_else(|| {
             Error::Invalid(format!(
                 "{MEMORY_ENV}={v:?}: expected a size in bytes such as 4000000000, 512M or 8G"
@@ -83,15 +88,37 @@ fn mem_available() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// What this process's cgroup (v2) and its ancestors still allow: the smallest over them of
+/// `memory.max` minus the memory in use that the kernel cannot simply drop (`memory.current`
+/// less the inactive page cache of `memory.stat`).
 fn cgroup_free() -> Option<u64> {
-    let max = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok()?;
-    let max: u64 = max.trim().parse().ok()?; // "max" = no limit
-    let cur: u64 = std::fs::read_to_string("/sys/fs/cgroup/memory.current")
-        .ok()?
-        .trim()
-        .parse()
-        .ok()?;
-    Some(max.saturating_sub(cur))
+    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    let rel = own.lines().find_map(|l| l.strip_prefix("0::"))?.trim();
+    let root = std::path::Path::new("/sys/fs/cgroup");
+    let mut dir = root.join(rel.trim_start_matches('/'));
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).ok();
+    let mut best: Option<u64> = None;
+    loop {
+        if let Some(max) = read(dir.join("memory.max")).and_then(|m| m.trim().parse::<u64>().ok()) {
+            // "max" (no limit) does not parse and is skipped.
+            let cur: u64 = read(dir.join("memory.current"))
+                .and_then(|c| c.trim().parse().ok())
+                .unwrap_or(0);
+            let cache: u64 = read(dir.join("memory.stat"))
+                .and_then(|s| {
+                    s.lines()
+                        .find_map(|l| l.strip_prefix("inactive_file "))
+                        .and_then(|v| v.trim().parse().ok())
+                })
+                .unwrap_or(0);
+            let free = max.saturating_sub(cur.saturating_sub(cache));
+            best = Some(best.map_or(free, |b| b.min(free)));
+        }
+        if dir == root || !dir.pop() || !dir.starts_with(root) {
+            break;
+        }
+    }
+    best
 }
 
 /// `bytes` as a short human size ("51.5 GiB").
@@ -110,7 +137,8 @@ pub fn human(bytes: u64) -> String {
     }
 }
 
-/// Fails when `needed` host bytes exceed the host budget; `what` says what needs them.
+/// Fails with [`Error::Memory`] when `needed` host bytes exceed the host budget; `what` says
+/// what needs them (it starts the message: "reading FILE needs about …").
 pub fn check_host(what: &str, needed: u64) -> Result<()> {
     if let Some(b) = host_budget()? {
         if needed > b.bytes {

@@ -314,6 +314,8 @@ fn error_line(e: &anyhow::Error) -> String {
 }
 
 fn run(cli: Cli) -> Result<i32> {
+    // A malformed HDMA_MEMORY_LIMIT is the user's setting, not a fault of any input.
+    hdma::limits::host_budget()?;
     // No command: `hdma build` with its defaults (the built-in object).
     let command = match cli.command {
         Some(c) => c,
@@ -372,7 +374,13 @@ fn run(cli: Cli) -> Result<i32> {
 }
 
 /// Loads the input grid (a file or a built-in shape) and a name for messages.
-fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Option<PathBuf>)> {
+/// With `require_object`, an input without any voxel above the threshold is an error that
+/// names the threshold and the largest value.
+fn load(
+    input: &Input,
+    default_shape: Option<&str>,
+    require_object: bool,
+) -> Result<(Grid, String, Option<PathBuf>)> {
     if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
         let v = input.mesh.voxelize(path)?;
         return Ok((v.grid, path.display().to_string(), Some(path.clone())));
@@ -386,7 +394,7 @@ fn load(input: &Input, default_shape: Option<&str>) -> Result<(Grid, String, Opt
         let grid = image
             .threshold(input.threshold)
             .with_context(|| path.display().to_string())?;
-        if grid.count() == 0 {
+        if require_object && grid.count() == 0 {
             bail!(
                 "{}: empty object: no voxel value is above the threshold {} (the largest value is {}; foreground = value > --threshold)",
                 path.display(),
@@ -431,8 +439,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             output,
             border,
         } => {
-            let (grid, name, path) = load(input, None)?;
-            check_output(&output.out, &path, output.force)?;
+            check_output(&output.out, &input.input, output.force)?;
+            let (grid, name, _) = load(input, None, false)?;
             let t = Instant::now();
             let field = backend.upload(&grid).context(name.clone())?;
             let dt = backend.edt(&field, *border).context(name)?;
@@ -455,11 +463,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             output,
             border,
         } => {
-            let (grid, name, path) = load(input, None)?;
-            check_output(&output.out, &path, output.force)?;
-            if grid.count() == 0 {
-                return Err(anyhow::Error::from(hdma::Error::EmptyObject).context(name));
-            }
+            check_output(&output.out, &input.input, output.force)?;
+            let (grid, name, _) = load(input, None, true)?;
             let field = backend.upload(&grid).context(name.clone())?;
             let (_, balls) = backend.medial_axis(&field, *border).context(name)?;
             let d3 = grid.dims3();
@@ -652,7 +657,7 @@ fn print_summary(
 
 fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
     let tree = hdma::verify::read_tree(tree_path)?;
-    let (grid, name, _) = load(input, None)?;
+    let (grid, name, _) = load(input, None, false)?;
     let rep = hdma::verify::verify(&tree, &grid);
     println!("{} against {name}:", tree_path.display());
     println!(
@@ -946,7 +951,7 @@ fn load_build(
             Some(v.world),
         ));
     }
-    let (grid, name, path) = load(input, Some(DEFAULT_SHAPE))?;
+    let (grid, name, path) = load(input, Some(DEFAULT_SHAPE), true)?;
     Ok((grid, name, path, None))
 }
 
@@ -1006,7 +1011,7 @@ fn render_cmd(
         bail!("--size {size}: expected 16 to 4096 pixels");
     }
     let tree = hdma::verify::read_tree(tree_path)?;
-    let (grid, _, path) = load(input, None)?;
+    let (grid, _, path) = load(input, None, false)?;
     check_output(out, &path, force)?;
     if same_file(out, tree_path) {
         bail!(

@@ -227,7 +227,13 @@ pub fn build<B: Backend>(
     if object_voxels == 0 {
         return Err(Error::EmptyObject);
     }
-    crate::limits::check_build(grid.dims(), backend.memory_need(), backend.device_memory())?;
+    let mut need = backend.memory_need();
+    if opts.dag {
+        // The Sphere-DAG scan brings both levels' labels to the host (4 + 4/f^d B/voxel) and
+        // the field (1 B/voxel).
+        need.host += 10;
+    }
+    crate::limits::check_build(grid.dims(), need, backend.device_memory())?;
     let t0 = Instant::now();
     let mut st = BuildStats::default();
     let d = grid.d();
@@ -477,6 +483,11 @@ pub fn build<B: Backend>(
             return Err(Error::Invalid(format!(
                 "internal: level of scale {} misses {missed} object voxels (coverage guarantee G1 broken); please report this input",
                 w.scale
+            )));
+        }
+        if w.scale == 1 && extra != 0 {
+            return Err(Error::Invalid(format!(
+                "internal: the leaves cover {extra} background voxels (exactness guarantee G3 broken); please report this input"
             )));
         }
         out_levels.push(Level {

@@ -456,6 +456,41 @@ fn catalogue() -> Vec<Case> {
             stdout: "",
         },
         Case {
+            name: "output path is a folder",
+            files: vec![(b("in.vol"), vol(4, 4, 4, 2, &obj)), (b("out/x"), vec![])],
+            args: vec![
+                b("build"),
+                b("{dir}/in.vol"),
+                b("-o"),
+                b("{dir}/out"),
+                b("--force"),
+                b("--backend"),
+                b("cpu"),
+            ],
+            code: 2,
+            stderr: "hdma: error: {dir}/out: cannot write the output: it is a folder\n".into(),
+            outputs: vec![],
+            env: vec![],
+            stdout: "",
+        },
+        Case {
+            name: "edt of an all-background volume writes zeros",
+            files: vec![(b("bg.vol"), vol(2, 2, 2, 2, &[0; 8]))],
+            args: vec![
+                b("edt"),
+                b("{dir}/bg.vol"),
+                b("-o"),
+                b("{dir}/dt.u32"),
+                b("--backend"),
+                b("cpu"),
+            ],
+            code: 0,
+            stderr: String::new(),
+            outputs: vec![b("dt.u32")],
+            env: vec![],
+            stdout: "",
+        },
+        Case {
             name: "output exists, no --force",
             files: vec![
                 (b("in.vol"), vol(4, 4, 4, 2, &obj)),
@@ -620,7 +655,7 @@ fn catalogue() -> Vec<Case> {
             files: vec![(b("z.vol"), vol(256, 256, 256, 3, &zlib(&vec![0; 1 << 24])))],
             args: build_args("z.vol", &[]),
             code: 2,
-            stderr: "hdma: error: {dir}/z.vol: not enough memory: reading the image needs about 16.0 MiB of host memory; 8.0 MiB is the limit HDMA_MEMORY_LIMIT=8M\n".into(),
+            stderr: "hdma: error: not enough memory: reading {dir}/z.vol needs about 16.0 MiB of host memory; 8.0 MiB is the limit HDMA_MEMORY_LIMIT=8M\n".into(),
             outputs: vec![],
             env: vec![("HDMA_MEMORY_LIMIT", "8M")],
             stdout: "",
@@ -640,7 +675,7 @@ fn catalogue() -> Vec<Case> {
             files: vec![(b("in.vol"), vol(4, 4, 4, 2, &obj))],
             args: build_args("in.vol", &[]),
             code: 2,
-            stderr: "hdma: error: {dir}/in.vol: invalid argument: HDMA_MEMORY_LIMIT=\"lots\": expected a size in bytes such as 4000000000, 512M or 8G\n".into(),
+            stderr: "hdma: error: invalid argument: HDMA_MEMORY_LIMIT=\"lots\": expected a size in bytes such as 4000000000, 512M or 8G\n".into(),
             outputs: vec![],
             env: vec![("HDMA_MEMORY_LIMIT", "lots")],
             stdout: "",
@@ -709,6 +744,7 @@ fn every_catalogued_input_gives_its_catalogued_answer() {
         let args: Vec<OsString> = c.args.iter().map(|a| fill(a, dir.path())).collect();
         let o = Command::new(env!("CARGO_BIN_EXE_hdma"))
             .args(&args)
+            .env_remove("HDMA_MEMORY_LIMIT")
             .envs(c.env.iter().copied())
             .output()
             .expect("run hdma");

@@ -84,3 +84,38 @@ fn rdma_marked_in_the_last_pass_equals_rdma() {
         assert_eq!(balls, rdma(&dt, &val, &lab), "case {case} dims {dims:?}");
     }
 }
+
+#[test]
+fn object_bits_pack_every_axis_like_the_kernel() {
+    use hdma::cpu::envelope::line_of;
+    use hdma::cpu::reverse::object_bits;
+    let mut rng = StdRng::seed_from_u64(0x0b17);
+    // Shapes with more than one run of 4096 lines per word row, and odd sizes.
+    for dims in [
+        [70, 80, 40],
+        [1, 1, 33],
+        [65, 3, 1],
+        [5, 7, 64],
+        [100, 50, 1],
+    ] {
+        let n: usize = dims.iter().product();
+        let object: Vec<u8> = (0..n).map(|_| rng.gen_bool(0.5) as u8).collect();
+        for axis in 0..3 {
+            let bits = object_bits(dims, axis, &object);
+            let len = dims[axis];
+            let lines = n / len;
+            assert_eq!(bits.len(), len.div_ceil(32) * lines);
+            for l in 0..lines {
+                let line = line_of(dims, axis, l);
+                for k in 0..len {
+                    let bit = bits[(k >> 5) * lines + l] >> (k & 31) & 1;
+                    assert_eq!(
+                        bit as u8,
+                        object[line.base + k * line.stride],
+                        "{dims:?} axis {axis} line {l} k {k}"
+                    );
+                }
+            }
+        }
+    }
+}

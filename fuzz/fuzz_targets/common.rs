@@ -41,8 +41,11 @@ pub fn grid_tree(grid: &Grid, salt: usize) {
         dag: false,
         check_leaves: false,
     };
-    let Ok((tree, _)) = build(&mut CpuBackend, grid, &opts, &mut |_| {}) else {
-        return;
+    let tree = match build(&mut CpuBackend, grid, &opts, &mut |_| {}) {
+        Ok((tree, _)) => tree,
+        // The builder's own consistency checks are findings, whatever the input.
+        Err(e) if e.to_string().contains("internal:") => panic!("{e}"),
+        Err(_) => return,
     };
     let report = hdma::verify::verify(&tree, grid);
     assert!(

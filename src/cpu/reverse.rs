@@ -152,26 +152,34 @@ pub fn object_bits(d: [usize; 3], axis: usize, object: &[u8]) -> Vec<u32> {
     // The kernel's words (one thread each) row by row: row w holds word w of every line. When
     // the lines run along the last axis, line l starts at voxel l, so a row reads each plane
     // k in order instead of gathering across planes.
+    if lines == 0 {
+        return bits;
+    }
     let consecutive = axis == 2 || (axis == 1 && d[2] == 1);
+    // Rows are split into runs of lines, so that there is parallel work even for few words.
+    const RUN: usize = 4096;
     bits.par_chunks_mut(lines).enumerate().for_each(|(w, row)| {
-        for b in 0..32 {
-            let k = 32 * w + b;
-            if k >= n {
-                break;
-            }
-            if consecutive {
-                let stride = if axis == 2 { d[0] * d[1] } else { d[0] };
-                let plane = &object[k * stride..k * stride + lines];
-                for (o, &v) in row.iter_mut().zip(plane) {
-                    *o |= ((v != 0) as u32) << b;
+        row.par_chunks_mut(RUN).enumerate().for_each(|(r, part)| {
+            let l0 = r * RUN;
+            for b in 0..32 {
+                let k = 32 * w + b;
+                if k >= n {
+                    break;
                 }
-            } else {
-                for (l, o) in row.iter_mut().enumerate() {
-                    let line = line_of(d, axis, l);
-                    *o |= ((object[line.base + k * line.stride] != 0) as u32) << b;
+                if consecutive {
+                    let stride = if axis == 2 { d[0] * d[1] } else { d[0] };
+                    let plane = &object[k * stride + l0..k * stride + l0 + part.len()];
+                    for (o, &v) in part.iter_mut().zip(plane) {
+                        *o |= ((v != 0) as u32) << b;
+                    }
+                } else {
+                    for (i, o) in part.iter_mut().enumerate() {
+                        let line = line_of(d, axis, l0 + i);
+                        *o |= ((object[line.base + k * line.stride] != 0) as u32) << b;
+                    }
                 }
             }
-        }
+        });
     });
     bits
 }

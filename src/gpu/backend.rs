@@ -361,7 +361,7 @@ impl GpuBackend {
         // The map callback runs inside whichever thread polls the device next: when another
         // thread shares the context, it may be that thread, a little later. So poll and wait
         // on the channel until the callback arrives, a fault shows, or the timeout passes.
-        let deadline = Instant::now() + self.timeout.unwrap_or(Duration::from_secs(1800));
+        let deadline = self.timeout.and_then(|t| Instant::now().checked_add(t));
         let r = loop {
             match rx.try_recv() {
                 Ok(r) => break r,
@@ -379,7 +379,7 @@ impl GpuBackend {
             if let Ok(r) = rx.recv_timeout(Duration::from_millis(2)) {
                 break r;
             }
-            if Instant::now() > deadline {
+            if deadline.is_some_and(|d| Instant::now() > d) {
                 return Err(Error::Gpu("buffer map never completed".into()));
             }
         };
@@ -905,9 +905,9 @@ impl Backend for GpuBackend {
     fn memory_need(&self) -> crate::limits::Need {
         // BENCHMARKS.md: 28–32 B/voxel of device buffers at peak (dt, values and labels
         // ping-pong, field, reverse) and the 4 B/voxel upload staging on the host. A CPU
-        // adapter (lavapipe) keeps its "device" memory in host memory.
+        // adapter (lavapipe) or an integrated GPU keeps its buffers in host memory.
         let device = 32;
-        if self.ctx.is_cpu_device() {
+        if self.ctx.shares_host_memory() {
             crate::limits::Need {
                 backend: "gpu",
                 host: 4 + device,

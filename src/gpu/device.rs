@@ -205,11 +205,15 @@ impl GpuContext {
         self.info.as_ref()
     }
 
-    /// Whether the adapter is a CPU implementation (lavapipe): its buffers live in host memory.
-    pub fn is_cpu_device(&self) -> bool {
-        self.info
-            .as_ref()
-            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu)
+    /// Whether the adapter keeps its buffers in host memory: a CPU implementation (lavapipe)
+    /// or an integrated GPU.
+    pub fn shares_host_memory(&self) -> bool {
+        self.info.as_ref().is_some_and(|i| {
+            matches!(
+                i.device_type,
+                wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
+            )
+        })
     }
 
     /// Size of the largest device-local memory heap, on Vulkan.

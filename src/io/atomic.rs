@@ -73,19 +73,43 @@ pub fn check_writable(path: &Path, overwrite: bool) -> Result<()> {
             path.display()
         )));
     }
+    match place_problem(path) {
+        Some(problem) => Err(cannot_write(path, problem)),
+        None => probe(path),
+    }
+}
+
+/// What makes `path` an impossible output, short of trying: it is a folder, or its folder is
+/// missing or not a folder.
+fn place_problem(path: &Path) -> Option<String> {
+    if path.is_dir() {
+        return Some("it is a folder".into());
+    }
     let dir = parent(path);
-    let problem = match std::fs::metadata(&dir) {
-        Ok(m) if m.is_dir() => return Ok(()),
-        Ok(_) => format!("{} is not a folder", dir.display()),
+    match std::fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => None,
+        Ok(_) => Some(format!("{} is not a folder", dir.display())),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            format!("the folder {} does not exist", dir.display())
+            Some(format!("the folder {} does not exist", dir.display()))
         }
-        Err(e) => format!("the folder {} cannot be used: {e}", dir.display()),
-    };
-    Err(Error::io(
+        Err(e) => Some(format!("the folder {} cannot be used: {e}", dir.display())),
+    }
+}
+
+fn cannot_write(path: &Path, problem: String) -> Error {
+    Error::io(
         path,
         std::io::Error::other(format!("cannot write the output: {problem}")),
-    ))
+    )
+}
+
+/// Creates and removes a temporary file next to `path`, so that a folder the process may not
+/// write to (read-only, full, permissions) is refused before any work rather than after it.
+fn probe(path: &Path) -> Result<()> {
+    let (tmp, file) = create_temp(path)?;
+    drop(file);
+    let _ = std::fs::remove_file(&tmp);
+    Ok(())
 }
 
 /// The folder that holds `path` (`.` for a bare file name).
@@ -137,7 +161,9 @@ fn create_temp(path: &Path) -> Result<(PathBuf, File)> {
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
             Err(e) => {
                 // Name the output the user asked for, not the temporary file.
-                check_writable(path, true)?;
+                if let Some(problem) = place_problem(path) {
+                    return Err(cannot_write(path, problem));
+                }
                 return Err(Error::io(
                     path,
                     std::io::Error::new(

@@ -74,21 +74,19 @@ pub(crate) fn checked_voxels(path: &Path, dims: &[usize]) -> Result<usize> {
 
 /// `n * bytes`, as a format error of `path` when it overflows.
 pub(crate) fn checked_bytes(path: &Path, n: usize, bytes: usize) -> Result<usize> {
-    let total = n.checked_mul(bytes).ok_or_else(|| {
+    n.checked_mul(bytes).ok_or_else(|| {
         Error::format(
             path,
             format!("{n} voxels of {bytes} bytes overflow the address space"),
         )
-    })?;
-    check_image_memory(path, total)?;
-    Ok(total)
+    })
 }
 
-/// Checks, before a reader allocates them, that the `bytes` of an image's values fit the host
-/// memory budget ([`crate::limits`]).
+/// Checks, before a reader inflates them, that the `bytes` of an image's values fit the host
+/// memory budget ([`crate::limits`]). Uncompressed formats need no check: their data is
+/// already in memory and is checked against the header's size first.
 pub(crate) fn check_image_memory(path: &Path, bytes: usize) -> Result<()> {
-    crate::limits::check_host("reading the image", bytes as u64)
-        .map_err(|e| Error::format(path, e.to_string()))
+    crate::limits::check_host(&format!("reading {}", path.display()), bytes as u64)
 }
 
 /// The standard message for a data section of the wrong length.
