@@ -19,11 +19,31 @@ pub struct Need {
     pub device: u64,
 }
 
-/// An amount of memory one may use, and where the figure comes from.
+/// An amount of memory one may use, and where the figure comes from, phrased to follow the
+/// amount in a message ("is the limit …", "are available …").
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Budget {
     pub bytes: u64,
     pub source: String,
+}
+
+/// The budget `HDMA_MEMORY_LIMIT` sets, if it is set (an empty value counts as unset).
+pub fn env_budget() -> Result<Option<Budget>> {
+    let Some(v) = std::env::var(MEMORY_ENV)
+        .ok()
+        .filter(|v| !v.trim().is_empty())
+    else {
+        return Ok(None);
+    };
+    let bytes = parse_size(&v).ok_or_else(|| {
+        Error::Invalid(format!(
+            "{MEMORY_ENV}={v:?}: expected a size in bytes such as 4000000000, 512M or 8G"
+        ))
+    })?;
+    Ok(Some(Budget {
+        bytes,
+        source: format!("is the limit {MEMORY_ENV}={v}"),
+    }))
 }
 
 /// Parses `HDMA_MEMORY_LIMIT`-style sizes: `123`, `64K`, `1.5G`, `2GiB`.
@@ -49,32 +69,21 @@ pub fn parse_size(s: &str) -> Option<u64> {
 /// Host memory this process may plan with: `HDMA_MEMORY_LIMIT` when set, else the smaller of
 /// the cgroup's remaining memory and the kernel's `MemAvailable`; `None` when nothing says.
 pub fn host_budget() -> Result<Option<Budget>> {
-    if let Some(v) = std::env::var(MEMORY_ENV)
-        .ok()
-        .filter(|v| !v.trim().is_empty())
-    {
-        let bytes = parse_size(&v).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{MEMORY_ENV}={v:?}: expected a size in bytes such as 4000000000, 512M or 8G"
-            ))
-        })?;
-        return Ok(Some(Budget {
-            bytes,
-            source: format!("the limit {MEMORY_ENV}={v}"),
-        }));
+    if let Some(b) = env_budget()? {
+        return Ok(Some(b));
     }
     let mut best: Option<Budget> = None;
     if let Some(b) = mem_available() {
         best = Some(Budget {
             bytes: b,
-            source: "available (MemAvailable)".into(),
+            source: "are available (MemAvailable)".into(),
         });
     }
     if let Some(b) = cgroup_free() {
         if best.as_ref().is_none_or(|x| b < x.bytes) {
             best = Some(Budget {
                 bytes: b,
-                source: "left under this cgroup's memory.max".into(),
+                source: "are left under this cgroup's memory.max".into(),
             });
         }
     }
@@ -146,11 +155,7 @@ pub fn check_host(what: &str, needed: u64) -> Result<()> {
                 "{what} needs about {} of host memory; {} {}",
                 human(needed),
                 human(b.bytes),
-                if b.source.starts_with("the limit") {
-                    format!("is {}", b.source)
-                } else {
-                    format!("are {}", b.source)
-                }
+                b.source
             )));
         }
     }

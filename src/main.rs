@@ -315,7 +315,7 @@ fn error_line(e: &anyhow::Error) -> String {
 
 fn run(cli: Cli) -> Result<i32> {
     // A malformed HDMA_MEMORY_LIMIT is the user's setting, not a fault of any input.
-    hdma::limits::host_budget()?;
+    hdma::limits::env_budget()?;
     // No command: `hdma build` with its defaults (the built-in object).
     let command = match cli.command {
         Some(c) => c,
@@ -413,7 +413,6 @@ fn load(
     Ok((grid, format!("shape {spec}"), None))
 }
 
-/// Refuses an output that is the input.
 /// Refuses, before any work, an output that is the input, that exists without `--force`, or
 /// whose folder is missing.
 fn check_output(out: &Path, input: &Option<PathBuf>, force: bool) -> Result<()> {
@@ -1010,15 +1009,15 @@ fn render_cmd(
     if !(16..=4096).contains(&size) {
         bail!("--size {size}: expected 16 to 4096 pixels");
     }
-    let tree = hdma::verify::read_tree(tree_path)?;
-    let (grid, _, path) = load(input, None, false)?;
-    check_output(out, &path, force)?;
+    check_output(out, &input.input, force)?;
     if same_file(out, tree_path) {
         bail!(
             "{}: the output would overwrite the tree; choose another --out",
             out.display()
         );
     }
+    let tree = hdma::verify::read_tree(tree_path)?;
+    let (grid, _, _) = load(input, None, false)?;
     let level = level.unwrap_or(tree.levels.len() / 2);
     let ctx = hdma::gpu::GpuContext::new().context("render needs a Vulkan adapter")?;
     let dirs = [[-1.0, -0.8, -0.6], [0.0, -1.0, -0.25], [-1.0, 0.0, -0.25]];

@@ -155,7 +155,12 @@ pub fn object_bits(d: [usize; 3], axis: usize, object: &[u8]) -> Vec<u32> {
     if lines == 0 {
         return bits;
     }
-    let consecutive = axis == 2 || (axis == 1 && d[2] == 1);
+    // Planes along the last axis: `Some(plane size)` when line l starts at voxel l.
+    let consecutive = match axis {
+        2 => Some(d[0] * d[1]),
+        1 if d[2] == 1 => Some(d[0]),
+        _ => None,
+    };
     // Rows are split into runs of lines, so that there is parallel work even for few words.
     const RUN: usize = 4096;
     bits.par_chunks_mut(lines).enumerate().for_each(|(w, row)| {
@@ -166,8 +171,7 @@ pub fn object_bits(d: [usize; 3], axis: usize, object: &[u8]) -> Vec<u32> {
                 if k >= n {
                     break;
                 }
-                if consecutive {
-                    let stride = if axis == 2 { d[0] * d[1] } else { d[0] };
+                if let Some(stride) = consecutive {
                     let plane = &object[k * stride + l0..k * stride + l0 + part.len()];
                     for (o, &v) in part.iter_mut().zip(plane) {
                         *o |= ((v != 0) as u32) << b;

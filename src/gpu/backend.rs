@@ -906,19 +906,15 @@ impl Backend for GpuBackend {
         // BENCHMARKS.md: 28–32 B/voxel of device buffers at peak (dt, values and labels
         // ping-pong, field, reverse) and the 4 B/voxel upload staging on the host. A CPU
         // adapter (lavapipe) or an integrated GPU keeps its buffers in host memory.
-        let device = 32;
-        if self.ctx.shares_host_memory() {
-            crate::limits::Need {
-                backend: "gpu",
-                host: 4 + device,
-                device: 0,
-            }
+        let (host, device) = if self.ctx.shares_host_memory() {
+            (4 + 32, 0)
         } else {
-            crate::limits::Need {
-                backend: "gpu",
-                host: 4,
-                device,
-            }
+            (4, 32)
+        };
+        crate::limits::Need {
+            backend: "gpu",
+            host,
+            device,
         }
     }
 
