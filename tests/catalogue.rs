@@ -19,7 +19,7 @@ struct Case {
     name: &'static str,
     /// Files created in the entry's folder before the run (name as raw bytes, content).
     files: Vec<(Vec<u8>, Vec<u8>)>,
-    /// Arguments; `{dir}` is replaced by the entry's folder, `{data}` by ../shared/data.
+    /// Arguments; `{dir}` is replaced by the entry's folder.
     args: Vec<Vec<u8>>,
     /// Exit status.
     code: i32,
@@ -33,22 +33,14 @@ struct Case {
     stdout: &'static str,
 }
 
+mod common;
+
 fn vol(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
-    let mut v = format!(
-        "X: {x}\nY: {y}\nZ: {z}\nVoxel-Size: 1\nAlpha-Color: 0\nVoxel-Endian: 0\nInt-Endian: 0123\nVersion: {version}\n.\n"
-    )
-    .into_bytes();
-    v.extend_from_slice(body);
-    v
+    common::vol_file([x, y, z], 1, version, body)
 }
 
 fn longvol(x: usize, y: usize, z: usize, body: &[u8]) -> Vec<u8> {
-    let mut v = format!(
-        "X: {x}\nY: {y}\nZ: {z}\nVoxel-Size: 8\nAlpha-Color: 0\nVoxel-Endian: 0\nInt-Endian: 0123\nVersion: 2\n.\n"
-    )
-    .into_bytes();
-    v.extend_from_slice(body);
-    v
+    common::vol_file([x, y, z], 8, 2, body)
 }
 
 fn zlib(data: &[u8]) -> Vec<u8> {
@@ -683,23 +675,17 @@ fn catalogue() -> Vec<Case> {
     ]
 }
 
+/// `arg` with every `{dir}` replaced by `dir` (paths may be any bytes).
 fn fill(arg: &[u8], dir: &Path) -> OsString {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-    let s = arg.to_vec();
+    let dir = dir.as_os_str().as_bytes();
     let mut out = Vec::new();
-    let mut i = 0;
-    while i < s.len() {
-        if s[i..].starts_with(b"{dir}") {
-            out.extend_from_slice(dir.as_os_str().as_bytes());
-            i += 5;
-        } else if s[i..].starts_with(b"{data}") {
-            out.extend_from_slice(data.as_os_str().as_bytes());
-            i += 6;
-        } else {
-            out.push(s[i]);
-            i += 1;
-        }
+    let mut rest = arg;
+    while let Some(i) = rest.windows(5).position(|w| w == b"{dir}") {
+        out.extend_from_slice(&rest[..i]);
+        out.extend_from_slice(dir);
+        rest = &rest[i + 5..];
     }
+    out.extend_from_slice(rest);
     OsString::from_vec(out)
 }
 

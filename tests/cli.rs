@@ -16,13 +16,10 @@ fn data(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+mod common;
+
 fn vol_bytes(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
-    let mut v = format!(
-        "X: {x}\nY: {y}\nZ: {z}\nVoxel-Size: 1\nAlpha-Color: 0\nVoxel-Endian: 0\nInt-Endian: 0123\nVersion: {version}\n.\n"
-    )
-    .into_bytes();
-    v.extend_from_slice(body);
-    v
+    common::vol_file([x, y, z], 1, version, body)
 }
 
 fn stderr(o: &Output) -> String {

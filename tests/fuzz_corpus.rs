@@ -35,28 +35,19 @@ fn replay(target: &str, f: impl Fn(&[u8]) + std::panic::RefUnwindSafe) {
 
 #[test]
 fn volume_readers() {
-    let name = Path::new("fuzz");
-    replay("vol", |d| {
-        if let Ok(img) = hdma::io::vol::parse_vol(name, d) {
-            common::image(&img, d.len());
-        }
-    });
-    replay("longvol", |d| {
-        if let Ok(img) = hdma::io::vol::parse_longvol(name, d) {
-            common::image(&img, d.len());
-        }
-    });
-    replay("pgm3d", |d| {
-        if let Ok(img) = hdma::io::pgm::parse_pgm3d(name, d) {
-            common::image(&img, d.len());
-        }
-    });
-    replay("pgm", |d| {
-        if let Ok(img) = hdma::io::pgm::parse_pgm(name, d) {
-            common::image(&img, d.len());
-        }
-    });
-    replay("raw", |d| common::raw(d));
+    type Reader = fn(&Path, &[u8]) -> hdma::Result<hdma::volume::Image>;
+    let readers: [(&str, Reader); 4] = [
+        ("vol", hdma::io::vol::parse_vol),
+        ("longvol", hdma::io::vol::parse_longvol),
+        ("pgm3d", hdma::io::pgm::parse_pgm3d),
+        ("pgm", hdma::io::pgm::parse_pgm),
+    ];
+    for (target, read) in readers {
+        replay(target, |d| {
+            common::volume(read(Path::new("fuzz"), d), d.len())
+        });
+    }
+    replay("raw", common::raw);
 }
 
 #[test]

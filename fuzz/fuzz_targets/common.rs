@@ -13,9 +13,10 @@ use std::path::Path;
 /// Grids up to this many voxels are built and verified.
 const MAX_BUILD: usize = 4096;
 
-/// Thresholds `img` at 0 and, when small, builds and verifies a tree of it.
-pub fn image(img: &Image, salt: usize) {
-    if let Ok(grid) = img.threshold(0) {
+/// The volume targets: what a reader accepted is thresholded at 0 and, when small, built and
+/// verified (`salt`, the input's length, picks the options).
+pub fn volume(read: hdma::Result<Image>, salt: usize) {
+    if let Ok(grid) = read.and_then(|img| img.threshold(0)) {
         grid_tree(&grid, salt);
     }
 }
@@ -65,9 +66,10 @@ pub fn raw(data: &[u8]) {
     let dims: Vec<usize> = data[1..1 + axes].iter().map(|&b| b as usize).collect();
     let bytes = [1, 2, 4, 8, 3, 0][(data[0] >> 1) as usize % 6];
     let body = &data[1 + axes..];
-    if let Ok(img) = hdma::io::raw::parse_raw(Path::new("fuzz.raw"), body, &dims, bytes) {
-        image(&img, data[0] as usize >> 4);
-    }
+    volume(
+        hdma::io::raw::parse_raw(Path::new("fuzz.raw"), body, &dims, bytes),
+        data[0] as usize >> 4,
+    );
 }
 
 /// The mesh targets: what a reader accepted is voxelized at a small resolution, then built.

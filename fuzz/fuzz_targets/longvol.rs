@@ -2,11 +2,9 @@
 #![no_main]
 mod common;
 
-use libfuzzer_sys::fuzz_target;
-use std::path::Path;
-
-fuzz_target!(|data: &[u8]| {
-    if let Ok(img) = hdma::io::vol::parse_longvol(Path::new("fuzz.longvol"), data) {
-        common::image(&img, data.len());
-    }
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    common::volume(
+        hdma::io::vol::parse_longvol(std::path::Path::new("fuzz.longvol"), data),
+        data.len(),
+    )
 });

@@ -2,11 +2,9 @@
 #![no_main]
 mod common;
 
-use libfuzzer_sys::fuzz_target;
-use std::path::Path;
-
-fuzz_target!(|data: &[u8]| {
-    if let Ok(img) = hdma::io::pgm::parse_pgm(Path::new("fuzz.pgm"), data) {
-        common::image(&img, data.len());
-    }
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    common::volume(
+        hdma::io::pgm::parse_pgm(std::path::Path::new("fuzz.pgm"), data),
+        data.len(),
+    )
 });

@@ -50,3 +50,15 @@ pub fn gpu_context() -> Option<Arc<GpuContext>> {
 pub fn gpu() -> Option<GpuBackend> {
     Some(GpuBackend::with_context(gpu_context()?).expect("GPU backend"))
 }
+
+/// A `.vol` file: the DGtal header (Version `version`, `voxel_bytes` bytes per voxel: 1 for
+/// `.vol`, 8 for `.longvol`) followed by `body` as given (raw or already compressed).
+pub fn vol_file(dims: [usize; 3], voxel_bytes: usize, version: u32, body: &[u8]) -> Vec<u8> {
+    let [x, y, z] = dims;
+    let mut v = format!(
+        "X: {x}\nY: {y}\nZ: {z}\nVoxel-Size: {voxel_bytes}\nAlpha-Color: 0\nVoxel-Endian: 0\nInt-Endian: 0123\nVersion: {version}\n.\n"
+    )
+    .into_bytes();
+    v.extend_from_slice(body);
+    v
+}
