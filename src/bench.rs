@@ -169,6 +169,7 @@ impl Config {
             border: self.border,
             dag: false,
             check_leaves: false,
+            ..Default::default()
         }
     }
 }

@@ -74,7 +74,9 @@ struct Output {
 /// The options of a tree build, shared by `build` and `batch`.
 #[derive(Args, Clone)]
 struct TreeArgs {
-    #[arg(long, default_value = "extended")]
+    /// tight (default): levels fitted to the object, exact coverage and path coverage;
+    /// extended, reversible: the paper's trees.
+    #[arg(long, default_value = "tight")]
     algorithm: Algorithm,
     /// Pyramid factor (≥ 2).
     #[arg(long, default_value_t = 2)]
@@ -87,6 +89,16 @@ struct TreeArgs {
     /// independently).
     #[arg(long)]
     check_leaves: bool,
+    /// Tight tree: every parent sphere contains each child sphere (G2), not only its voxels.
+    #[arg(long)]
+    nested: bool,
+    /// At most K spheres: the levels of at most K spheres and, as the finest level, the best
+    /// cut of the tree with at most K spheres.
+    #[arg(long, value_name = "K")]
+    max_spheres: Option<usize>,
+    /// Tight tree: spheres per level grow by this factor (1, B, B², …).
+    #[arg(long, default_value_t = 8, value_name = "B")]
+    branch: usize,
 }
 
 impl TreeArgs {
@@ -97,6 +109,10 @@ impl TreeArgs {
             border: self.border,
             dag,
             check_leaves: self.check_leaves,
+            nested: self.nested,
+            max_spheres: self.max_spheres,
+            branch: self.branch,
+            ..Default::default()
         }
     }
 }

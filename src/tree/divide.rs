@@ -1,0 +1,376 @@
+//! The tight tree's levels, top down: the object's leaf sets (voxels grouped by the leaf ball
+//! of their power label) are split again and again, always the set whose split removes the
+//! most excess, and the partition is recorded whenever it reaches the next level's size
+//! (1, B, B², …, or an exact budget). Each split is a 2-means of the leaf sets refined by power
+//! (a set goes to the half that needs to grow least to hold it); at each recorded level the
+//! sets may move between siblings (Lloyd rounds). Every level's sets are unions of the finer
+//! level's sets, so each voxel's chain of spheres contains it (G2p), and each sphere is fitted
+//! to its own voxels (G1).
+use super::fit::{coords, fit_parent, max_dist2, Unit};
+use super::lattice::{union_counts, FBall, Q};
+use super::objects::Objects;
+use rayon::prelude::*;
+use std::collections::BinaryHeap;
+
+/// One recorded level.
+pub struct Snapshot {
+    /// The spheres.
+    pub balls: Vec<FBall>,
+    /// Each sphere's parent in the previous (coarser) snapshot; empty for the first.
+    pub parent: Vec<u32>,
+    /// Each sphere's leaf sets.
+    pub units: Vec<Vec<u32>>,
+}
+
+struct Node {
+    units: Vec<u32>,
+    ball: FBall,
+    own: u64,
+    /// Index of the sphere of the last snapshot that holds this set.
+    anc: u32,
+    /// The best split found and the excess of its two spheres' union.
+    split: Option<Box<(Node, Node, u64)>>,
+    tried: bool,
+    /// The centre went through the pattern search.
+    searched: bool,
+}
+
+fn unit_pts(obj: &Objects, u: &Unit) -> Vec<[i64; 3]> {
+    u.extremes.iter().map(|&i| coords(obj, i)).collect()
+}
+
+fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) -> Node {
+    let d = obj.d;
+    let (mut n, mut s) = (0u64, [0i64; 3]);
+    for &k in &ids {
+        n += units[k as usize].count;
+        for a in 0..3 {
+            s[a] += units[k as usize].sum[a];
+        }
+    }
+    let start: [i64; 3] = std::array::from_fn(|a| {
+        if a < d {
+            ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64
+        } else {
+            0
+        }
+    });
+    let ball = if ids.len() == 1 {
+        // A single leaf set: its leaf ball is exact and holds it; a fit may be tighter.
+        let f = fit_parent(obj, units, &ids, start, 0, search);
+        let leaf = units[ids[0] as usize].ball;
+        if leaf.excess(obj) <= f.excess(obj) {
+            leaf
+        } else {
+            f
+        }
+    } else {
+        fit_parent(obj, units, &ids, start, 0, search)
+    };
+    Node {
+        own: ball.excess(obj),
+        ball,
+        units: ids,
+        anc,
+        split: None,
+        tried: false,
+        searched: search,
+    }
+}
+
+fn centre_of(u: &Unit) -> [f64; 3] {
+    std::array::from_fn(|a| u.sum[a] as f64 / u.count.max(1) as f64)
+}
+
+fn d2f(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum()
+}
+
+/// The best split of a set in two, if it has two leaf sets or more.
+fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, u64)>> {
+    let ids = &node.units;
+    if ids.len() < 2 {
+        return None;
+    }
+    let cen: Vec<[f64; 3]> = ids.iter().map(|&k| centre_of(&units[k as usize])).collect();
+    let w: Vec<f64> = ids.iter().map(|&k| units[k as usize].count as f64).collect();
+    let tw: f64 = w.iter().sum();
+    let m: [f64; 3] = std::array::from_fn(|a| cen.iter().zip(&w).map(|(c, w)| c[a] * w).sum::<f64>() / tw);
+    let far = |p: [f64; 3]| {
+        (0..cen.len())
+            .max_by(|&i, &j| d2f(cen[i], p).total_cmp(&d2f(cen[j], p)).then(j.cmp(&i)))
+            .expect("nonempty")
+    };
+    let a = far(m);
+    let b = far(cen[a]);
+    if a == b {
+        return None;
+    }
+    let (mut ca, mut cb) = (cen[a], cen[b]);
+    let mut side = vec![false; ids.len()];
+    for _ in 0..6 {
+        for (i, c) in cen.iter().enumerate() {
+            side[i] = d2f(*c, cb) < d2f(*c, ca);
+        }
+        let mut acc = [[0.0f64; 4]; 2];
+        for i in 0..cen.len() {
+            let s = side[i] as usize;
+            for k in 0..3 {
+                acc[s][k] += cen[i][k] * w[i];
+            }
+            acc[s][3] += w[i];
+        }
+        if acc[0][3] == 0.0 || acc[1][3] == 0.0 {
+            return None;
+        }
+        ca = std::array::from_fn(|k| acc[0][k] / acc[0][3]);
+        cb = std::array::from_fn(|k| acc[1][k] / acc[1][3]);
+    }
+    let halves = |side: &[bool]| {
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for (i, &s) in side.iter().enumerate() {
+            if s { y.push(ids[i]) } else { x.push(ids[i]) }
+        }
+        (x, y)
+    };
+    let (x, y) = halves(&side);
+    let (mut na, mut nb) = rayon::join(
+        || make(obj, units, x, node.anc, true),
+        || make(obj, units, y, node.anc, true),
+    );
+    let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
+    // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
+    let pts: Vec<Vec<[i64; 3]>> = ids.iter().map(|&k| unit_pts(obj, &units[k as usize])).collect();
+    for _ in 0..3 {
+        let next: Vec<bool> = pts
+            .iter()
+            .map(|p| max_dist2(p, nb.ball.c) - nb.ball.r2 < max_dist2(p, na.ball.c) - na.ball.r2)
+            .collect();
+        if next == side || next.iter().all(|&s| s) || next.iter().all(|&s| !s) {
+            break;
+        }
+        let (x, y) = halves(&next);
+        let (ma, mb) = rayon::join(
+            || make(obj, units, x, node.anc, true),
+            || make(obj, units, y, node.anc, true),
+        );
+        let e = union_excess(obj, &[ma.ball, mb.ball]);
+        if e >= pair_excess {
+            break;
+        }
+        pair_excess = e;
+        side = next;
+        na = ma;
+        nb = mb;
+    }
+    Some(Box::new((na, nb, pair_excess)))
+}
+
+/// Lattice points outside the object in the union of some spheres.
+fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
+    let (lat, inobj) = union_counts(obj, balls);
+    lat - inobj
+}
+
+fn gain(n: &Node) -> i64 {
+    match &n.split {
+        Some(s) => n.own as i64 - s.2 as i64,
+        None => i64::MIN,
+    }
+}
+
+/// Lloyd rounds among siblings: leaf sets move to the sibling that needs to grow least to hold
+/// them, while the siblings' own excess goes down.
+fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
+    if group.len() < 2 {
+        return;
+    }
+    for _ in 0..3 {
+        let owner: Vec<(u32, usize)> = group
+            .iter()
+            .enumerate()
+            .flat_map(|(g, n)| n.units.iter().map(move |&u| (u, g)))
+            .collect();
+        let moved: Vec<(u32, usize)> = owner
+            .par_iter()
+            .map(|&(u, g)| {
+                let p = unit_pts(obj, &units[u as usize]);
+                let cost = |n: &Node| max_dist2(&p, n.ball.c) - n.ball.r2;
+                let mut best = (cost(&group[g]), g);
+                for (h, n) in group.iter().enumerate() {
+                    if h != g {
+                        let c = cost(n);
+                        if c < best.0 {
+                            best = (c, h);
+                        }
+                    }
+                }
+                (u, best.1)
+            })
+            .collect();
+        if moved.iter().zip(&owner).all(|(a, b)| a.1 == b.1) {
+            return;
+        }
+        let mut sets: Vec<Vec<u32>> = vec![Vec::new(); group.len()];
+        for &(u, g) in &moved {
+            sets[g].push(u);
+        }
+        if sets.iter().any(Vec::is_empty) {
+            return;
+        }
+        let balls: Vec<FBall> = group.iter().map(|n| n.ball).collect();
+        let before = union_excess(obj, &balls);
+        let fresh: Vec<Node> = sets
+            .into_par_iter()
+            .zip(group.par_iter())
+            .map(|(mut s, n)| {
+                s.sort_unstable();
+                if s == n.units {
+                    Node {
+                        units: s,
+                        ball: n.ball,
+                        own: n.own,
+                        anc: n.anc,
+                        split: None,
+                        tried: false,
+                        searched: n.searched,
+                    }
+                } else {
+                    make(obj, units, s, n.anc, true)
+                }
+            })
+            .collect();
+        let balls: Vec<FBall> = fresh.iter().map(|n| n.ball).collect();
+        if union_excess(obj, &balls) >= before {
+            return;
+        }
+        for (g, n) in group.iter_mut().zip(fresh) {
+            *g = n;
+        }
+    }
+}
+
+/// Splits one set into at most `m` pieces: always the piece whose split removes the most excess
+/// (or adds the least), until there are `m` or none can be split.
+fn pieces(obj: &Objects, units: &[Unit], mut node: Node, m: usize) -> Vec<Node> {
+    if m <= 1 {
+        return vec![node];
+    }
+    if !node.tried {
+        node.split = split(obj, units, &node);
+        node.tried = true;
+    }
+    let mut slots: Vec<Option<Node>> = vec![Some(node)];
+    let mut heap: BinaryHeap<(i64, std::cmp::Reverse<usize>)> = BinaryHeap::new();
+    if slots[0].as_ref().is_some_and(|n| n.split.is_some()) {
+        heap.push((gain(slots[0].as_ref().expect("set")), std::cmp::Reverse(0)));
+    }
+    let mut count = 1;
+    while count < m {
+        let Some((_, std::cmp::Reverse(i))) = heap.pop() else {
+            break;
+        };
+        let n = slots[i].take().expect("alive");
+        let (mut a, mut b, _) = *n.split.expect("split");
+        a.anc = n.anc;
+        b.anc = n.anc;
+        let (sa, sb) = rayon::join(|| split(obj, units, &a), || split(obj, units, &b));
+        a.split = sa;
+        b.split = sb;
+        a.tried = true;
+        b.tried = true;
+        for c in [a, b] {
+            let j = slots.len();
+            if c.split.is_some() {
+                heap.push((gain(&c), std::cmp::Reverse(j)));
+            }
+            slots.push(Some(c));
+        }
+        count += 1;
+    }
+    slots.into_iter().flatten().collect()
+}
+
+/// Children per parent for a level of `k` spheres: in proportion to each parent's own excess
+/// (at least one each, at most its number of leaf sets), largest remainders first.
+fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
+    let n = parents.len();
+    let cap: Vec<usize> = parents.iter().map(|p| p.units.len()).collect();
+    let mut m = vec![1usize; n];
+    let mut left = k.saturating_sub(n);
+    // Rounds of proportional shares among parents below their cap.
+    while left > 0 {
+        let open: Vec<usize> = (0..n).filter(|&i| m[i] < cap[i]).collect();
+        if open.is_empty() {
+            break;
+        }
+        let w: Vec<f64> = open.iter().map(|&i| parents[i].own as f64 + 1.0).collect();
+        let tw: f64 = w.iter().sum();
+        let mut given = 0;
+        let mut rem: Vec<(f64, usize)> = Vec::new();
+        for (j, &i) in open.iter().enumerate() {
+            let share = left as f64 * w[j] / tw;
+            let add = (share.floor() as usize).min(cap[i] - m[i]);
+            m[i] += add;
+            given += add;
+            rem.push((share - share.floor(), i));
+        }
+        left -= given;
+        if given == 0 {
+            rem.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            for &(_, i) in &rem {
+                if left == 0 {
+                    break;
+                }
+                if m[i] < cap[i] {
+                    m[i] += 1;
+                    left -= 1;
+                }
+            }
+            if rem.iter().all(|&(_, i)| m[i] >= cap[i]) {
+                break;
+            }
+        }
+    }
+    m
+}
+
+/// Splits the leaf sets `units` top down and records a level at every size of `targets`
+/// (ascending). Levels of at most `refine_max` spheres get Lloyd rounds among siblings.
+pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize], refine_max: usize) -> Vec<Snapshot> {
+    let all: Vec<u32> = (0..units.len() as u32).collect();
+    let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
+    let mut out: Vec<Snapshot> = Vec::new();
+    for &k in targets {
+        let m = if out.is_empty() { vec![k] } else { allocate(&alive, k) };
+        let groups: Vec<Vec<Node>> = alive
+            .into_par_iter()
+            .zip(m)
+            .map(|(n, m)| {
+                let mut g = pieces(obj, units, n, m);
+                g.sort_by_key(|n| n.units[0]);
+                if g.len() <= refine_max {
+                    refine(obj, units, &mut g);
+                }
+
+                g.sort_by_key(|n| n.units[0]);
+                g
+            })
+            .collect();
+        alive = groups.into_iter().flatten().collect();
+        if std::env::var("HDMA_DEBUG").is_ok() {
+            let mut v: Vec<_> = alive.iter().map(|n| (n.ball.r2, n.own, n.units.len())).collect();
+            v.sort();
+            eprintln!("k={k} top: {:?}", &v[v.len().saturating_sub(6)..]);
+        }
+        out.push(Snapshot {
+            balls: alive.iter().map(|n| n.ball).collect(),
+            parent: if out.is_empty() { Vec::new() } else { alive.iter().map(|n| n.anc).collect() },
+            units: alive.iter().map(|n| n.units.clone()).collect(),
+        });
+        for (i, n) in alive.iter_mut().enumerate() {
+            n.anc = i as u32;
+        }
+    }
+    out
+}

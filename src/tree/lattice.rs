@@ -1,0 +1,271 @@
+//! Exact lattice geometry of closed spheres in fixed point: centres in eighths of a voxel,
+//! squared radii in 64ths, so every distance test between a sphere and a voxel centre is an
+//! integer comparison. Counts the lattice points of a union over the whole lattice (also outside
+//! the input grid), the error measure of every level.
+use super::objects::Objects;
+use rayon::prelude::*;
+
+/// Fixed-point units per voxel of a centre coordinate.
+pub const Q: i64 = 8;
+
+/// A closed sphere `|Q·q − c|² ≤ r2` over lattice points `q`; `c` in 1/Q voxel, `r2` in 1/Q².
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FBall {
+    /// Centre, 1/Q voxel units (axes beyond the dimension are 0).
+    pub c: [i64; 3],
+    /// Squared radius, 1/Q² units.
+    pub r2: i64,
+}
+
+/// ⌊√n⌋ for n ≥ 0.
+pub fn isqrt(n: i64) -> i64 {
+    if n <= 0 {
+        return 0;
+    }
+    let mut a = (n as f64).sqrt() as i64;
+    while a * a > n {
+        a -= 1;
+    }
+    while (a + 1) * (a + 1) <= n {
+        a += 1;
+    }
+    a
+}
+
+fn div_floor(a: i64, b: i64) -> i64 {
+    a.div_euclid(b)
+}
+
+fn div_ceil(a: i64, b: i64) -> i64 {
+    -(-a).div_euclid(b)
+}
+
+/// Squared distance, 1/Q² units, between voxel centre `v` and fixed-point centre `c`.
+pub fn dist2(v: [i64; 3], c: [i64; 3]) -> i64 {
+    (0..3).map(|a| (Q * v[a] - c[a]).pow(2)).sum()
+}
+
+impl FBall {
+    /// Lattice coordinates `t` along an axis with `(Q·t − c)² ≤ rem`.
+    fn span(c: i64, rem: i64) -> Option<(i64, i64)> {
+        if rem < 0 {
+            return None;
+        }
+        let s = isqrt(rem);
+        let (a, b) = (div_ceil(c - s, Q), div_floor(c + s, Q));
+        (a <= b).then_some((a, b))
+    }
+
+    /// z range of the ball (0..=0 in fewer than three dimensions).
+    pub fn z_span(&self, d: usize) -> Option<(i64, i64)> {
+        if d < 3 {
+            return (self.r2 >= self.c[2] * self.c[2]).then_some((0, 0));
+        }
+        Self::span(self.c[2], self.r2)
+    }
+
+    /// y range in plane z.
+    pub fn y_span(&self, d: usize, z: i64) -> Option<(i64, i64)> {
+        let rem = self.r2 - (Q * z - self.c[2]).pow(2);
+        if d < 2 {
+            return (rem >= self.c[1] * self.c[1]).then_some((0, 0));
+        }
+        Self::span(self.c[1], rem)
+    }
+
+    /// x range of row (y, z).
+    pub fn x_span(&self, y: i64, z: i64) -> Option<(i64, i64)> {
+        let rem = self.r2 - (Q * y - self.c[1]).pow(2) - (Q * z - self.c[2]).pow(2);
+        Self::span(self.c[0], rem)
+    }
+
+    /// Lattice points inside the ball that are not object voxels.
+    pub fn excess(&self, obj: &Objects) -> u64 {
+        self.excess_sampled(obj, 1)
+    }
+
+    /// The excess counted on every `st`-th row along y and z (times `st²`): an estimate for
+    /// choosing centres (exact for `st = 1`).
+    pub fn excess_sampled(&self, obj: &Objects, st: i64) -> u64 {
+        let mut n = 0u64;
+        let Some((z0, z1)) = self.z_span(obj.d) else {
+            return 0;
+        };
+        let zs = if obj.d == 3 { st } else { 1 };
+        let ys = if obj.d >= 2 { st } else { 1 };
+        for z in (z0..=z1).filter(|z| z.rem_euclid(zs) == 0) {
+            let Some((y0, y1)) = self.y_span(obj.d, z) else {
+                continue;
+            };
+            for y in (y0..=y1).filter(|y| y.rem_euclid(ys) == 0) {
+                if let Some((x0, x1)) = self.x_span(y, z) {
+                    n += (x1 - x0 + 1) as u64 - obj.count_in_row(y, z, x0, x1);
+                }
+            }
+        }
+        n * (zs * ys) as u64
+    }
+}
+
+/// `(lattice points, object voxels)` inside the union of `balls`, over the whole lattice.
+pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
+    let spans: Vec<Option<(i64, i64)>> = balls.iter().map(|b| b.z_span(obj.d)).collect();
+    let Some(zmin) = spans.iter().flatten().map(|s| s.0).min() else {
+        return (0, 0);
+    };
+    let zmax = spans.iter().flatten().map(|s| s.1).max().expect("nonempty");
+    let planes = (zmax - zmin + 1) as usize;
+    // Balls by plane.
+    let mut by_plane: Vec<Vec<u32>> = vec![Vec::new(); planes];
+    for (i, s) in spans.iter().enumerate() {
+        if let Some((a, b)) = *s {
+            for z in a..=b {
+                by_plane[(z - zmin) as usize].push(i as u32);
+            }
+        }
+    }
+    by_plane
+        .par_iter()
+        .enumerate()
+        .map(|(p, ids)| {
+            let z = zmin + p as i64;
+            let mut iv: Vec<(i64, i64, i64)> = Vec::new();
+            for &i in ids {
+                let b = &balls[i as usize];
+                if let Some((y0, y1)) = b.y_span(obj.d, z) {
+                    for y in y0..=y1 {
+                        if let Some((x0, x1)) = b.x_span(y, z) {
+                            iv.push((y, x0, x1));
+                        }
+                    }
+                }
+            }
+            iv.sort_unstable();
+            let (mut lat, mut inobj) = (0u64, 0u64);
+            let mut k = 0;
+            while k < iv.len() {
+                let y = iv[k].0;
+                let (mut a, mut b) = (iv[k].1, iv[k].2);
+                k += 1;
+                loop {
+                    if k < iv.len() && iv[k].0 == y && iv[k].1 <= b + 1 {
+                        b = b.max(iv[k].2);
+                        k += 1;
+                        continue;
+                    }
+                    lat += (b - a + 1) as u64;
+                    inobj += obj.count_in_row(y, z, a, b);
+                    if k < iv.len() && iv[k].0 == y {
+                        a = iv[k].1;
+                        b = iv[k].2;
+                        k += 1;
+                        continue;
+                    }
+                    break;
+                }
+            }
+            (lat, inobj)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// The smallest f64 radius whose square is at least `r2 / Q²` (so an f64 test holds every
+/// lattice point the integer ball holds).
+pub fn radius_of(r2: i64) -> f64 {
+    let mut r = (r2.max(0) as f64).sqrt() / Q as f64;
+    while r * r * ((Q * Q) as f64) < r2 as f64 {
+        r = f64::from_bits(r.to_bits() + 1);
+    }
+    r
+}
+
+/// The fixed-point ball of a real closed sphere (centre on the 1/Q lattice), with the
+/// verifier's tolerance: every lattice point within `R·(1 + TOL) + TOL` is inside.
+pub fn from_real(center: &[f64], radius: f64) -> FBall {
+    let mut c = [0i64; 3];
+    for (a, &v) in center.iter().enumerate() {
+        c[a] = (v * Q as f64).round() as i64;
+    }
+    let rt = radius * (1.0 + crate::verify::TOL) + crate::verify::TOL;
+    FBall {
+        c,
+        r2: (rt * rt * (Q * Q) as f64).floor() as i64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::Grid;
+
+    fn brute(obj: &Grid, balls: &[FBall], d: usize) -> (u64, u64) {
+        let (mut lat, mut ino) = (0, 0);
+        let r = 40i64;
+        let zr = if d == 3 { -r..=r } else { 0..=0 };
+        for z in zr {
+            for y in if d >= 2 { -r..=r } else { 0..=0 } {
+                for x in -r..=r {
+                    let v = [x, y, z];
+                    if balls.iter().any(|b| dist2(v, b.c) <= b.r2) {
+                        lat += 1;
+                        let dd = obj.dims3();
+                        if x >= 0
+                            && y >= 0
+                            && z >= 0
+                            && (x as usize) < dd[0]
+                            && (y as usize) < dd[1]
+                            && (z as usize) < dd[2]
+                        {
+                            ino += obj.get(obj.index([x as usize, y as usize, z as usize])) as u64;
+                        }
+                    }
+                }
+            }
+        }
+        (lat, ino)
+    }
+
+    #[test]
+    fn union_counts_equal_brute_force() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        for d in [2usize, 3] {
+            for _ in 0..30 {
+                let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..12)).collect();
+                let g = Grid::from_fn(&dims, |_| rng.gen_bool(0.5)).unwrap();
+                let obj = Objects::from_grid(&g);
+                let balls: Vec<FBall> = (0..rng.gen_range(1..6))
+                    .map(|_| {
+                        let mut c = [0i64; 3];
+                        for a in c.iter_mut().take(d) {
+                            *a = rng.gen_range(-40..140);
+                        }
+                        FBall {
+                            c,
+                            r2: rng.gen_range(0..6000),
+                        }
+                    })
+                    .collect();
+                assert_eq!(union_counts(&obj, &balls), brute(&g, &balls, d));
+                let one = balls[0];
+                let (l, o) = brute(&g, &[one], d);
+                assert_eq!(one.excess(&obj), l - o);
+            }
+        }
+        assert_eq!(
+            union_counts(
+                &Objects::from_grid(&Grid::new(&[3, 3, 3]).unwrap()),
+                &[FBall { c: [0, 0, 0], r2: 64 }]
+            ),
+            (7, 0)
+        );
+    }
+
+    #[test]
+    fn radius_holds_the_integer_ball() {
+        for r2 in [0i64, 1, 2, 63, 64, 65, 1000, 123457, 1 << 40] {
+            let r = radius_of(r2);
+            assert!(r * r * 64.0 >= r2 as f64);
+        }
+    }
+}

@@ -1,0 +1,400 @@
+//! The hierarchy: the tight tree (default: every level fitted to the object voxels, exact
+//! coverage and path coverage), and the paper's Sphere-DAG (Algorithm 1), reversible
+//! sphere-tree (Section 3.2) and extended sphere-tree (Algorithm 2), in world space (the
+//! input's voxel-index space).
+//!
+//! Files: `paper.rs` (the paper's level loop), `tight.rs` (the tight level loop), `fit.rs`
+//! (fitting spheres to voxel sets), `link.rs` (parents through the power labels), `budget.rs`
+//! (an exact sphere budget), `lattice.rs` (exact sphere/lattice arithmetic and the error
+//! count), `objects.rs` (the object voxels as rows). Every per-voxel stage of the pyramid goes
+//! through a [`Backend`].
+//! World placement: a voxel `v` of a level of scale `s` (= f^(N−L)) covers the finest voxels
+//! `s·v .. s·v + s − 1` and has its centre at `s·v + (s − 1)/2` on each real axis.
+mod budget;
+mod divide;
+pub mod fit;
+pub mod lattice;
+mod link;
+pub mod objects;
+mod paper;
+mod tight;
+
+use crate::backend::Backend;
+use crate::cpu::edt::Border;
+use crate::cpu::rdma::Ball;
+use crate::error::{Error, Result};
+use crate::volume::{coords, dims3, Grid};
+use lattice::{FBall, Q};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// Which sphere-tree to build.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// Tight levels (default): the pyramid's power labels give every object voxel one sphere
+    /// per level, each sphere is fitted to its voxels (free centre, exact radius), Lloyd rounds
+    /// move children between parents. Exact coverage (G1) and path coverage (G2p).
+    #[default]
+    Tight,
+    /// Section 3.2: every level is the exact RDMA of its pyramid level; parent(s) = C_{L−1}(S(c_s)).
+    Reversible,
+    /// Algorithm 2: childless parents deleted, radii refitted to contain the children, next
+    /// level computed from the union of the refitted balls.
+    Extended,
+}
+
+impl std::str::FromStr for Algorithm {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "reversible" => Ok(Algorithm::Reversible),
+            "extended" => Ok(Algorithm::Extended),
+            "tight" => Ok(Algorithm::Tight),
+            _ => Err(Error::Invalid(format!(
+                "algorithm '{s}': expected tight, reversible or extended"
+            ))),
+        }
+    }
+}
+
+/// Options of a build.
+#[derive(Clone, Debug)]
+pub struct BuildOptions {
+    /// Which tree.
+    pub algorithm: Algorithm,
+    /// Pyramid factor f ≥ 2.
+    pub factor: usize,
+    /// Border mode of every level's distance transform.
+    pub border: Border,
+    /// Also record the Sphere-DAG edges (Algorithm 1; reversible only).
+    pub dag: bool,
+    /// Also count the leaves' error at the finest grid, and refuse the tree unless it is zero
+    /// with no object voxel missed. Off by default: the leaves are the RDMA, whose balls hold
+    /// no background voxel (radius² = DT²) and contain every object voxel (each voxel lies in
+    /// the ball of its power label, which the RDMA keeps), so the count is 0 by construction,
+    /// and it costs a third to a half of all the levels' counts (15–20 % of a build).
+    /// `hdma verify` checks it independently.
+    pub check_leaves: bool,
+    /// Tight tree: every parent sphere contains each of its child spheres (G2), not only the
+    /// object voxels of its children.
+    pub nested: bool,
+    /// Tight tree: effort of the fit.
+    pub fit: fit::FitParams,
+    /// Keep only the levels of at most this many spheres, and make the finest kept level the
+    /// best set of at most this many spheres (leaves are then no longer the exact RDMA).
+    pub max_spheres: Option<usize>,
+    /// Tight tree: each level has B times the spheres of the one above (1, B, B², …).
+    pub branch: usize,
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        BuildOptions {
+            algorithm: Algorithm::Tight,
+            factor: 2,
+            border: Border::Background,
+            dag: false,
+            check_leaves: false,
+            nested: false,
+            fit: fit::FitParams::default(),
+            max_spheres: None,
+            branch: 8,
+        }
+    }
+}
+
+/// One sphere of a level, in world space.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sphere {
+    /// Centre in the input's voxel-index space (one entry per axis).
+    pub center: Vec<f64>,
+    /// Radius in input voxels. Closed sphere; leaves are open discrete balls (see `r2`).
+    pub radius: f64,
+    /// Index of the parent in the previous (coarser) level; null at the root level.
+    pub parent: Option<u32>,
+    /// Centre voxel in its own level's grid (tight levels: of the pyramid ball the sphere was
+    /// fitted from).
+    pub grid: Vec<u32>,
+    /// Squared radius of the discrete open ball `|q − grid|² < r2` in its own level's grid
+    /// (tight levels: of that pyramid ball).
+    pub r2: i64,
+    /// Sphere-DAG parents (Algorithm 1), when asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dag_parents: Option<Vec<u32>>,
+}
+
+/// One level of the tree.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Level {
+    /// Finest voxels per level voxel along each axis (f^(N−L)).
+    pub scale: u64,
+    /// Extents of the level's grid.
+    pub dims: Vec<usize>,
+    /// Error: lattice points (voxel centres, over the whole lattice, also outside the input
+    /// grid) inside the level's closed spheres that are not object voxels, in percent of the
+    /// object voxels.
+    pub error_percent: f64,
+    /// The count behind `error_percent`.
+    pub extra_voxels: u64,
+    /// The spheres, ordered by centre voxel (x fastest).
+    pub spheres: Vec<Sphere>,
+}
+
+/// A sphere-tree: levels ordered root first, leaves (the exact RDMA of the input) last.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SphereTree {
+    /// Always "hdma-sphere-tree".
+    pub format: String,
+    /// Schema version (1).
+    pub version: u32,
+    /// Which tree.
+    pub algorithm: Algorithm,
+    /// Pyramid factor.
+    pub factor: usize,
+    /// Border mode.
+    pub border: Border,
+    /// Extents of the input grid.
+    pub dims: Vec<usize>,
+    /// Number of object voxels of the input.
+    pub object_voxels: u64,
+    /// Levels, root first.
+    pub levels: Vec<Level>,
+}
+
+/// Where the time of a build went.
+#[derive(Clone, Debug, Default)]
+pub struct BuildStats {
+    pub fitting: Duration,
+    pub medial_axis: Duration,
+    pub or_reduce: Duration,
+    pub linking: Duration,
+    pub extension: Duration,
+    pub error: Duration,
+    pub total: Duration,
+}
+
+/// One level while building, finest first.
+struct Work {
+    scale: u64,
+    dims: Vec<usize>,
+    balls: Vec<Ball>,
+    spheres: Vec<Sphere>,
+    /// The spheres as exact fixed-point closed balls (the error count's input).
+    fballs: Vec<FBall>,
+    /// The level is the exact RDMA of the input (the leaves).
+    exact: bool,
+}
+
+/// A centre in fixed point (1/Q voxel).
+fn fixed(c: &[f64]) -> [i64; 3] {
+    let mut out = [0; 3];
+    for (o, &v) in out.iter_mut().zip(c) {
+        *o = (v * Q as f64).round() as i64;
+    }
+    out
+}
+
+/// The leaf ball `|q − g|² < r2` as a closed fixed-point ball (the same lattice points).
+fn leaf_fball(g: &[u32], r2: i64) -> FBall {
+    let mut c = [0; 3];
+    for (o, &v) in c.iter_mut().zip(g) {
+        *o = Q * v as i64;
+    }
+    FBall {
+        c,
+        r2: Q * Q * (r2 - 1),
+    }
+}
+
+/// The largest squared norm of an integer vector of `d` coordinates below `r2` (≥ 1): the
+/// closed sphere of that radius holds exactly the lattice points of the open ball of `r2`.
+pub fn leaf_norm2(r2: i64, d: usize) -> i64 {
+    let sum_of_squares = |n: i64| -> bool {
+        match d {
+            1 => lattice::isqrt(n).pow(2) == n,
+            2 => (0..=lattice::isqrt(n)).any(|a| lattice::isqrt(n - a * a).pow(2) == n - a * a),
+            _ => {
+                // Legendre: n is a sum of three squares unless n = 4^a (8b + 7).
+                let mut m = n;
+                while m > 0 && m % 4 == 0 {
+                    m /= 4;
+                }
+                m % 8 != 7
+            }
+        }
+    };
+    let mut n = r2 - 1;
+    while n > 0 && !sum_of_squares(n) {
+        n -= 1;
+    }
+    n.max(0)
+}
+
+/// A leaf sphere: centre at voxel `g`, real radius `√max{|a|² < r2}` (same lattice points as
+/// the open discrete ball).
+fn leaf_sphere(g: Vec<u32>, r2: i64, d: usize) -> Sphere {
+    Sphere {
+        center: world_center(&g, 1),
+        radius: (leaf_norm2(r2, d) as f64).sqrt(),
+        parent: None,
+        grid: g,
+        r2,
+        dag_parents: None,
+    }
+}
+
+/// World centre of grid voxel `g` of a level of scale `s`.
+fn world_center(g: &[u32], s: u64) -> Vec<f64> {
+    g.iter()
+        .map(|&c| s as f64 * c as f64 + (s as f64 - 1.0) / 2.0)
+        .collect()
+}
+
+fn grid_coords(dims: &[usize], i: u32) -> Vec<u32> {
+    let c = coords(dims3(dims), i as usize);
+    c[..dims.len()].iter().map(|&v| v as u32).collect()
+}
+
+/// `4R²` of the smallest sphere centred at the world centre of `c` that holds the centre of
+/// every finest voxel of every block in the discrete ball `|v − c|² < r2` of a level of scale
+/// `s`: `max Σ (2s|a_i| + s − 1)²` over the ball's offsets `a` (the maximum lies on the outer
+/// shell of the positive octant).
+pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
+    let s = s as i64;
+    let term = |a: i64| (2 * s * a + s - 1).pow(2);
+    let rmax = |rest: i64| -> i64 {
+        // largest a ≥ 0 with a² < rest (rest ≥ 1)
+        let mut a = ((rest - 1) as f64).sqrt() as i64;
+        while a * a >= rest {
+            a -= 1;
+        }
+        while (a + 1) * (a + 1) < rest {
+            a += 1;
+        }
+        a
+    };
+    let mut best = 0;
+    match d {
+        1 => best = term(rmax(r2)),
+        2 => {
+            for a0 in 0..=rmax(r2) {
+                best = best.max(term(a0) + term(rmax(r2 - a0 * a0)));
+            }
+        }
+        _ => {
+            for a0 in 0..=rmax(r2) {
+                let r1 = r2 - a0 * a0;
+                for a1 in 0..=rmax(r1) {
+                    best = best.max(term(a0) + term(a1) + term(rmax(r1 - a1 * a1)));
+                }
+            }
+        }
+    }
+    best
+}
+
+
+/// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level.
+pub fn build<B: Backend>(
+    backend: &mut B,
+    grid: &Grid,
+    opts: &BuildOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<(SphereTree, BuildStats)> {
+    let f = opts.factor;
+    if f < 2 {
+        return Err(Error::Invalid(format!(
+            "factor {f}: the pyramid needs a factor of at least 2"
+        )));
+    }
+    if opts.dag && opts.algorithm != Algorithm::Reversible {
+        return Err(Error::Invalid("the Sphere-DAG is defined on the reversible pyramid: use --algorithm reversible with --dag".into()));
+    }
+    if opts.nested && opts.algorithm != Algorithm::Tight {
+        return Err(Error::Invalid(
+            "--nested applies to the tight tree (the extended tree is always nested)".into(),
+        ));
+    }
+    if opts.max_spheres == Some(0) {
+        return Err(Error::Invalid("--max-spheres 0: a level needs at least one sphere".into()));
+    }
+    let object_voxels = grid.count() as u64;
+    if object_voxels == 0 {
+        return Err(Error::EmptyObject);
+    }
+    let mut need = backend.memory_need();
+    if opts.dag {
+        // The Sphere-DAG scan brings both levels' labels to the host (4 + 4/f^d B/voxel) and
+        // the field (1 B/voxel).
+        need.host += 10;
+    }
+    if opts.algorithm == Algorithm::Tight {
+        // Object voxel rows (2 B), per-voxel set (4 B) and extremes (≤ 4 B) per object voxel.
+        need.host += 2;
+    }
+    crate::limits::check_build(grid.dims(), need, backend.device_memory())?;
+    let t0 = Instant::now();
+    let mut st = BuildStats::default();
+    let finest = backend.upload(grid)?;
+    let objects = objects::Objects::from_grid(grid);
+    let mut levels = match opts.algorithm {
+        Algorithm::Tight => tight::levels(backend, grid, &finest, &objects, opts, &mut st, progress)?,
+        _ => paper::levels(backend, grid, &finest, opts, &mut st, progress)?,
+    };
+    if opts.branch < 2 {
+        return Err(Error::Invalid(format!("--branch {}: a level needs at least 2 children per sphere", opts.branch)));
+    }
+    if let (Some(k), false) = (opts.max_spheres, opts.algorithm == Algorithm::Tight) {
+        let t = Instant::now();
+        levels = budget::cut(&objects, levels, k, opts, progress);
+        st.fitting += t.elapsed();
+    }
+    drop(finest);
+
+    // Errors per level over the whole lattice, and the coverage check (G1) that must hold.
+    let t = Instant::now();
+    let mut out_levels = Vec::with_capacity(levels.len());
+    for w in levels.into_iter().rev() {
+        let exact_leaves = w.exact;
+        let (extra, missed) = if exact_leaves && !opts.check_leaves && opts.border == Border::Background {
+            // The leaves are the RDMA: their balls hold no background voxel and stay in the
+            // grid (border `background`), and each voxel lies in its power label's ball.
+            (0, 0)
+        } else {
+            let (lat, inobj) = lattice::union_counts(&objects, &w.fballs);
+            (lat - inobj, object_voxels - inobj)
+        };
+        if missed != 0 {
+            return Err(Error::Invalid(format!(
+                "internal: level of scale {} misses {missed} object voxels (coverage guarantee G1 broken); please report this input",
+                w.scale
+            )));
+        }
+        if exact_leaves && opts.check_leaves && extra != 0 && opts.border == Border::Background {
+            return Err(Error::Invalid(format!(
+                "internal: the leaves cover {extra} background voxels (exactness guarantee G3 broken); please report this input"
+            )));
+        }
+        out_levels.push(Level {
+            scale: w.scale,
+            dims: w.dims,
+            error_percent: 100.0 * extra as f64 / object_voxels as f64,
+            extra_voxels: extra,
+            spheres: w.spheres,
+        });
+    }
+    st.error += t.elapsed();
+    st.total = t0.elapsed();
+    let tree = SphereTree {
+        format: "hdma-sphere-tree".into(),
+        version: 1,
+        algorithm: opts.algorithm,
+        factor: f,
+        border: opts.border,
+        dims: grid.dims().to_vec(),
+        object_voxels,
+        levels: out_levels,
+    };
+    Ok((tree, st))
+}
