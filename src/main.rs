@@ -635,18 +635,28 @@ fn print_summary(
     device: &str,
     out: Option<&Path>,
 ) {
+    let tight = tree.algorithm == hdma::tree::Algorithm::Tight;
     println!(
-        "{name}: {:?} grid, {} object voxels, {:?} tree, factor {}, on {device}",
+        "{name}: {:?} grid, {} object voxels, {:?} tree{}{}, on {device}",
         grid.dims(),
         tree.object_voxels,
         tree.algorithm,
-        tree.factor
+        if tight { String::new() } else { format!(", factor {}", tree.factor) },
+        if tree.nested { ", nested" } else { "" },
     );
-    println!(
-        "{:>5} {:>6} {:>16} {:>9} {:>9}",
-        "level", "scale", "grid", "spheres", "error %"
-    );
+    if tight {
+        println!("{:>5} {:>9} {:>9}", "level", "spheres", "error %");
+    } else {
+        println!(
+            "{:>5} {:>6} {:>16} {:>9} {:>9}",
+            "level", "scale", "grid", "spheres", "error %"
+        );
+    }
     for (i, l) in tree.levels.iter().enumerate() {
+        if tight {
+            println!("{:>5} {:>9} {:>9.3}", i, l.spheres.len(), l.error_percent);
+            continue;
+        }
         println!(
             "{:>5} {:>6} {:>16} {:>9} {:>9.3}",
             i,
@@ -657,12 +667,13 @@ fn print_summary(
         );
     }
     println!(
-        "time {:.3} s (medial axis {:.3}, OR {:.3}, linking {:.3}, extension {:.3}, errors {:.3})",
+        "time {:.3} s (medial axis {:.3}, OR {:.3}, linking {:.3}, extension {:.3}, fitting {:.3}, errors {:.3})",
         stats.total.as_secs_f64(),
         stats.medial_axis.as_secs_f64(),
         stats.or_reduce.as_secs_f64(),
         stats.linking.as_secs_f64(),
         stats.extension.as_secs_f64(),
+        stats.fitting.as_secs_f64(),
         stats.error.as_secs_f64()
     );
     if let Some(out) = out {
@@ -704,7 +715,29 @@ fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
         Some(b) => println!("G2 nesting: {}", yn(b)),
         None => println!("G2 nesting: not required ({:?} tree)", tree.algorithm),
     }
-    println!("G3 exact leaves: {}", yn(rep.leaves_exact));
+    if rep.g2p_required {
+        println!(
+            "G2p path coverage: {}{}",
+            yn(rep.path_uncovered == 0),
+            if rep.path_uncovered > 0 {
+                format!(" ({} object voxels without a chain)", rep.path_uncovered)
+            } else {
+                String::new()
+            }
+        );
+    } else {
+        println!("G2p path coverage: not required (Reversible tree)");
+    }
+    if !rep.g2p_required && rep.path_uncovered > 0 {
+        println!(
+            "  (the reversible tree leaves {} object voxels without such a chain)",
+            rep.path_uncovered
+        );
+    }
+    match rep.leaves_exact {
+        Some(b) => println!("G3 exact leaves: {}", yn(b)),
+        None => println!("G3 exact leaves: not required (a --max-spheres cut)"),
+    }
     Ok(if rep.ok() { 0 } else { 1 })
 }
 

@@ -1,5 +1,6 @@
 //! Independent checks of a sphere-tree against its input (`hdma verify`): coverage (G1),
-//! nesting (G2, extended trees), exactness of the leaves (G3) and the error per level. Uses
+//! nesting (G2, extended and `--nested` trees), path coverage (G2p), exactness of the leaves
+//! (G3) and the error per level over the whole lattice. Uses
 //! only the tree file's spheres and the input grid, in f64, none of the builder's state.
 use crate::error::{Error, Result};
 use crate::tree::{Algorithm, SphereTree};
@@ -36,10 +37,17 @@ pub struct Report {
     pub levels: Vec<LevelReport>,
     /// Structural problems (bad parent indices, dimension mismatch, ...).
     pub problems: Vec<String>,
-    /// G3: the leaf level's discrete balls reconstruct the input exactly.
-    pub leaves_exact: bool,
+    /// G3: the leaf level's discrete balls reconstruct the input exactly (None: not required,
+    /// a tree cut to a sphere budget has no exact leaves).
+    pub leaves_exact: Option<bool>,
+    /// G1: every level covers every object voxel.
     pub g1: bool,
+    /// G2: every sphere inside its parent (None: not required).
     pub g2: Option<bool>,
+    /// G2p: object voxels without a root-to-finest chain of spheres that all contain them.
+    pub path_uncovered: u64,
+    /// G2p is required (tight and extended trees).
+    pub g2p_required: bool,
 }
 
 impl Report {
@@ -48,15 +56,21 @@ impl Report {
         Report {
             levels: vec![],
             problems: vec![problem],
-            leaves_exact: false,
+            leaves_exact: Some(false),
             g1: false,
             g2: None,
+            path_uncovered: 0,
+            g2p_required: false,
         }
     }
 
     /// True when every guarantee holds.
     pub fn ok(&self) -> bool {
-        self.problems.is_empty() && self.g1 && self.g2.unwrap_or(true) && self.leaves_exact
+        self.problems.is_empty()
+            && self.g1
+            && self.g2.unwrap_or(true)
+            && (!self.g2p_required || self.path_uncovered == 0)
+            && self.leaves_exact.unwrap_or(true)
     }
 }
 
@@ -117,6 +131,23 @@ impl Ball<'_> {
             }
         }
     }
+    /// Planes (z range) the ball may cross, as a conservative integer range.
+    fn z_range(&self, d: usize) -> Option<(i64, i64)> {
+        if d < 3 {
+            return Some((0, 0));
+        }
+        match *self {
+            Ball::Real(c, r) => {
+                let rr = r * (1.0 + TOL) + TOL;
+                (rr.is_finite() && c[2].is_finite())
+                    .then(|| ((c[2] - rr).floor() as i64 - 1, (c[2] + rr).ceil() as i64 + 1))
+            }
+            Ball::Lattice(c, r2) => {
+                let r = (r2.max(0) as f64).sqrt().ceil() as i64 + 1;
+                Some((c[2] - r, c[2] + r))
+            }
+        }
+    }
     /// Rows (y range) the ball may cross in plane z, as a conservative f64 range.
     fn y_range(&self, d: usize, z: i64) -> Option<(f64, f64)> {
         match *self {
@@ -136,49 +167,117 @@ impl Ball<'_> {
     }
 }
 
-/// Marks, in a grid of extents `dims`, every voxel centre inside one of the balls. Each ball
-/// adds one x-interval per grid row it crosses; a row's intervals are merged and filled once,
-/// so the cost grows with the balls' cross-sections, not their volumes.
-fn rasterize(dims: &[usize], balls: &[Ball]) -> Vec<u8> {
+/// Marks, in a grid of extents `dims`, every voxel centre inside one of the balls, and counts
+/// the lattice points inside them over the whole lattice (also outside the grid). Each ball
+/// adds one x-interval per lattice row it crosses; a row's intervals are merged once, so the
+/// cost grows with the balls' cross-sections, not their volumes.
+fn rasterize(dims: &[usize], balls: &[Ball]) -> (Vec<u8>, u64) {
     let d3 = crate::volume::dims3(dims);
     let d = dims.len();
     let plane = d3[0] * d3[1];
     let mut out = vec![0u8; plane * d3[2]];
-    out.par_chunks_mut(plane).enumerate().for_each(|(z, slab)| {
-        let mut rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); d3[1]];
-        for b in balls {
-            let Some((ya, yb)) = b.y_range(d, z as i64) else {
-                continue;
-            };
-            let y0 = ya.ceil().max(0.0) as usize;
-            let y1 = yb.floor().min(d3[1] as f64 - 1.0);
-            if y1 < 0.0 {
-                continue;
-            }
-            for (y, row) in rows.iter_mut().enumerate().take(y1 as usize + 1).skip(y0) {
-                if let Some((xa, xb)) = b.row(d, y as i64, z as i64) {
-                    let x0 = xa.ceil().max(0.0);
-                    let x1 = xb.floor().min(d3[0] as f64 - 1.0);
-                    if x1 >= x0 {
-                        row.push((x0 as usize, x1 as usize));
+    let zs: Vec<(i64, i64)> = balls.iter().filter_map(|b| b.z_range(d)).collect();
+    let (Some(zmin), Some(zmax)) = (zs.iter().map(|z| z.0).min(), zs.iter().map(|z| z.1).max()) else {
+        return (out, 0);
+    };
+    let total: u64 = (zmin..=zmax)
+        .into_par_iter()
+        .map(|z| {
+            let mut rows: std::collections::BTreeMap<i64, Vec<(i64, i64)>> = Default::default();
+            for b in balls {
+                let Some((ya, yb)) = b.y_range(d, z) else {
+                    continue;
+                };
+                let (ya, yb) = if d < 2 { (0.0, 0.0) } else { (ya, yb) };
+                for y in ya.ceil() as i64..=yb.floor() as i64 {
+                    if let Some((xa, xb)) = b.row(d, y, z) {
+                        let (x0, x1) = (xa.ceil() as i64, xb.floor() as i64);
+                        if x1 >= x0 {
+                            rows.entry(y).or_default().push((x0, x1));
+                        }
                     }
                 }
             }
-        }
-        for (y, row) in rows.iter_mut().enumerate() {
-            row.sort_unstable();
-            let line = &mut slab[d3[0] * y..d3[0] * (y + 1)];
-            let mut filled = 0usize; // everything below is done
-            for &(a, b) in row.iter() {
-                let a = a.max(filled);
-                if a <= b {
-                    line[a..=b].iter_mut().for_each(|v| *v = 1);
-                    filled = b + 1;
+            let mut count = 0u64;
+            let mut fills = Vec::new();
+            for (y, mut row) in rows {
+                row.sort_unstable();
+                let mut filled = i64::MIN; // everything below is counted
+                for (a, b) in row {
+                    let a = a.max(filled);
+                    if a <= b {
+                        count += (b - a + 1) as u64;
+                        filled = b + 1;
+                        let inside = z >= 0 && (z as usize) < d3[2] && y >= 0 && (y as usize) < d3[1];
+                        let (fa, fb) = (a.max(0), b.min(d3[0] as i64 - 1));
+                        if inside && fa <= fb {
+                            fills.push((z as usize * plane + y as usize * d3[0], fa as usize, fb as usize));
+                        }
+                    }
+                }
+            }
+            (count, fills)
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .map(|(count, fills)| {
+            for (base, a, b) in fills {
+                out[base + a..=base + b].iter_mut().for_each(|v| *v = 1);
+            }
+            count
+        })
+        .sum();
+    (out, total)
+}
+
+/// Path coverage (G2p): object voxels with no chain of parent links from a root to the finest
+/// level whose every sphere contains them.
+fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
+    let d = grid.d();
+    let levels = &tree.levels;
+    let mut children: Vec<Vec<Vec<u32>>> = levels.iter().map(|l| vec![Vec::new(); l.spheres.len()]).collect();
+    for li in 1..levels.len() {
+        for (si, s) in levels[li].spheres.iter().enumerate() {
+            if let Some(p) = s.parent {
+                if let Some(c) = children[li - 1].get_mut(p as usize) {
+                    c.push(si as u32);
                 }
             }
         }
-    });
-    out
+    }
+    let holds = |li: usize, si: u32, v: &[f64; 3]| -> bool {
+        let s = &levels[li].spheres[si as usize];
+        if s.center.len() != d || !s.radius.is_finite() {
+            return false;
+        }
+        let dd: f64 = (0..d).map(|a| (s.center[a] - v[a]).powi(2)).sum();
+        let rr = s.radius * (1.0 + TOL) + TOL;
+        dd <= rr * rr
+    };
+    let roots: Vec<u32> = (0..levels[0].spheres.len() as u32).collect();
+    (0..grid.len())
+        .into_par_iter()
+        .filter(|&i| grid.get(i))
+        .filter(|&i| {
+            let c = grid.coords(i);
+            let v = [c[0] as f64, c[1] as f64, c[2] as f64];
+            let mut front: Vec<u32> = roots.iter().copied().filter(|&s| holds(0, s, &v)).collect();
+            for li in 1..levels.len() {
+                if front.is_empty() {
+                    break;
+                }
+                let mut next: Vec<u32> = front
+                    .iter()
+                    .flat_map(|&p| children[li - 1][p as usize].iter().copied())
+                    .filter(|&s| holds(li, s, &v))
+                    .collect();
+                next.sort_unstable();
+                next.dedup();
+                front = next;
+            }
+            front.is_empty()
+        })
+        .count() as u64
 }
 
 /// Checks `tree` against the input `grid`.
@@ -196,10 +295,11 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
         return Report::unusable("tree has no level".into());
     }
     let object = grid.count() as u64;
-    let extended = tree.algorithm == Algorithm::Extended;
+    let extended = tree.algorithm == Algorithm::Extended || tree.nested;
     // G3: the leaves, as discrete open balls, reconstruct the input exactly.
     let leaves = tree.levels.last().expect("nonempty");
-    let mut leaves_exact = leaves.scale == 1;
+    let budget = tree.max_spheres.is_some();
+    let mut leaves_exact = leaves.scale == 1 && !budget;
     // The leaves are open discrete balls: their cover is the reconstruction itself.
     let mut leaf_cover = None;
     if leaves_exact {
@@ -216,7 +316,7 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
             balls.push(Ball::Lattice([c[0], c[1], c[2]], s.r2));
         }
         let rec = rasterize(grid.dims(), &balls);
-        leaves_exact = leaves_exact && rec == grid.data();
+        leaves_exact = leaves_exact && rec.0 == grid.data();
         leaf_cover = Some(rec);
     }
     let mut levels = Vec::new();
@@ -261,15 +361,22 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
                 },
             }
         }
-        let covered = match (&leaf_cover, li + 1 == tree.levels.len()) {
+        let (covered, total) = match (&leaf_cover, li + 1 == tree.levels.len()) {
             (Some(rec), true) => rec.clone(),
             _ => rasterize(grid.dims(), &spheres),
         };
-        let (uncovered, extra) = covered
+        let (uncovered, inside) = covered
             .par_iter()
             .zip(grid.data().par_iter())
-            .map(|(&c, &o)| (((c == 0) & (o != 0)) as u64, ((c != 0) & (o == 0)) as u64))
+            .map(|(&c, &o)| (((c == 0) & (o != 0)) as u64, ((c != 0) & (o != 0)) as u64))
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let extra = total - inside;
+        if extra != level.extra_voxels {
+            problems.push(format!(
+                "level {li}: the file claims {} extra lattice points, the spheres hold {extra}",
+                level.extra_voxels
+            ));
+        }
         levels.push(LevelReport {
             spheres: level.spheres.len(),
             uncovered,
@@ -282,11 +389,14 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     }
     let g1 = levels.iter().all(|l| l.uncovered == 0);
     let g2 = extended.then(|| levels.iter().all(|l| l.not_nested == 0));
+    let path_uncovered = path_uncovered(tree, grid);
     Report {
         levels,
         problems,
-        leaves_exact,
+        leaves_exact: (!budget).then_some(leaves_exact),
         g1,
         g2,
+        path_uncovered,
+        g2p_required: tree.algorithm != Algorithm::Reversible,
     }
 }

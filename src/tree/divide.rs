@@ -22,6 +22,7 @@ pub struct Snapshot {
     pub units: Vec<Vec<u32>>,
 }
 
+#[derive(Clone)]
 struct Node {
     units: Vec<u32>,
     ball: FBall,
@@ -55,15 +56,10 @@ fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) ->
             0
         }
     });
-    let ball = if ids.len() == 1 {
-        // A single leaf set: its leaf ball is exact and holds it; a fit may be tighter.
-        let f = fit_parent(obj, units, &ids, start, 0, search);
-        let leaf = units[ids[0] as usize].ball;
-        if leaf.excess(obj) <= f.excess(obj) {
-            leaf
-        } else {
-            f
-        }
+    let single = (ids.len() == 1).then(|| units[ids[0] as usize].ball);
+    let ball = if let Some(b) = single.filter(|b| b.excess(obj) == 0) {
+        // A single leaf set: its leaf ball holds it and, being inscribed, adds no excess.
+        b
     } else {
         fit_parent(obj, units, &ids, start, 0, search)
     };
@@ -135,13 +131,13 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
     };
     let (x, y) = halves(&side);
     let (mut na, mut nb) = rayon::join(
-        || make(obj, units, x, node.anc, true),
-        || make(obj, units, y, node.anc, true),
+        || make(obj, units, x, node.anc, false),
+        || make(obj, units, y, node.anc, false),
     );
     let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
     let pts: Vec<Vec<[i64; 3]>> = ids.iter().map(|&k| unit_pts(obj, &units[k as usize])).collect();
-    for _ in 0..3 {
+    for _ in 0..2 {
         let next: Vec<bool> = pts
             .iter()
             .map(|p| max_dist2(p, nb.ball.c) - nb.ball.r2 < max_dist2(p, na.ball.c) - na.ball.r2)
@@ -151,8 +147,8 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
         }
         let (x, y) = halves(&next);
         let (ma, mb) = rayon::join(
-            || make(obj, units, x, node.anc, true),
-            || make(obj, units, y, node.anc, true),
+            || make(obj, units, x, node.anc, false),
+            || make(obj, units, y, node.anc, false),
         );
         let e = union_excess(obj, &[ma.ball, mb.ball]);
         if e >= pair_excess {
@@ -163,6 +159,11 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
         na = ma;
         nb = mb;
     }
+    let (na, nb) = rayon::join(
+        || make(obj, units, na.units, node.anc, true),
+        || make(obj, units, nb.units, node.anc, true),
+    );
+    let pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     Some(Box::new((na, nb, pair_excess)))
 }
 
@@ -172,10 +173,13 @@ fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
     lat - inobj
 }
 
-fn gain(n: &Node) -> i64 {
-    match &n.split {
-        Some(s) => n.own as i64 - s.2 as i64,
-        None => i64::MIN,
+/// Priority of splitting a piece: what its split removes (`by_gain`), or its own excess
+/// (worst first).
+fn priority(n: &Node, by_gain: bool) -> i64 {
+    match (&n.split, by_gain) {
+        (Some(s), true) => n.own as i64 - s.2 as i64,
+        (Some(_), false) => n.own as i64,
+        (None, _) => i64::MIN,
     }
 }
 
@@ -250,39 +254,70 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
     }
 }
 
-/// Splits one set into at most `m` pieces: always the piece whose split removes the most excess
-/// (or adds the least), until there are `m` or none can be split.
-fn pieces(obj: &Objects, units: &[Unit], mut node: Node, m: usize) -> Vec<Node> {
-    if m <= 1 {
-        return vec![node];
+/// Splits one set into at most `m` pieces by repeated 2-means splits, in order of
+/// [`priority`], until there are `m` or none can be split.
+fn pieces(obj: &Objects, units: &[Unit], node: Node, m: usize, by_gain: bool) -> Vec<Node> {
+    more_pieces(obj, units, vec![node], m, by_gain)
+}
+
+/// Splits the pieces `start` further, as [`pieces`], until there are `m`.
+fn more_pieces(obj: &Objects, units: &[Unit], mut start: Vec<Node>, m: usize, by_gain: bool) -> Vec<Node> {
+    if start.len() >= m {
+        return start;
     }
-    if !node.tried {
-        node.split = split(obj, units, &node);
-        node.tried = true;
+    if by_gain {
+        // The priority needs every candidate's split.
+        start.par_iter_mut().filter(|n| !n.tried).for_each(|n| {
+            n.split = split(obj, units, n);
+            n.tried = true;
+        });
     }
-    let mut slots: Vec<Option<Node>> = vec![Some(node)];
-    let mut heap: BinaryHeap<(i64, std::cmp::Reverse<usize>)> = BinaryHeap::new();
-    if slots[0].as_ref().is_some_and(|n| n.split.is_some()) {
-        heap.push((gain(slots[0].as_ref().expect("set")), std::cmp::Reverse(0)));
-    }
-    let mut count = 1;
+    let key = |n: &Node| {
+        if by_gain {
+            priority(n, true)
+        } else {
+            n.own as i64
+        }
+    };
+    let mut count = start.len();
+    let mut slots: Vec<Option<Node>> = start.into_iter().map(Some).collect();
+    let mut heap: BinaryHeap<(i64, std::cmp::Reverse<usize>)> = slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, n)| {
+            n.as_ref()
+                .filter(|n| n.units.len() > 1 && (!n.tried || n.split.is_some()))
+                .map(|n| (key(n), std::cmp::Reverse(i)))
+        })
+        .collect();
     while count < m {
         let Some((_, std::cmp::Reverse(i))) = heap.pop() else {
             break;
         };
-        let n = slots[i].take().expect("alive");
-        let (mut a, mut b, _) = *n.split.expect("split");
+        let mut n = slots[i].take().expect("alive");
+        if !n.tried {
+            // Worst first: a piece's split is found only when it is its turn.
+            n.split = split(obj, units, &n);
+            n.tried = true;
+        }
+        let Some(pair) = n.split.take() else {
+            slots[i] = Some(n);
+            continue;
+        };
+        let (mut a, mut b, _) = *pair;
         a.anc = n.anc;
         b.anc = n.anc;
-        let (sa, sb) = rayon::join(|| split(obj, units, &a), || split(obj, units, &b));
-        a.split = sa;
-        b.split = sb;
-        a.tried = true;
-        b.tried = true;
+        if by_gain {
+            let (sa, sb) = rayon::join(|| split(obj, units, &a), || split(obj, units, &b));
+            a.split = sa;
+            b.split = sb;
+            a.tried = true;
+            b.tried = true;
+        }
         for c in [a, b] {
             let j = slots.len();
-            if c.split.is_some() {
-                heap.push((gain(&c), std::cmp::Reverse(j)));
+            if c.units.len() > 1 && (!c.tried || c.split.is_some()) {
+                heap.push((key(&c), std::cmp::Reverse(j)));
             }
             slots.push(Some(c));
         }
@@ -291,8 +326,113 @@ fn pieces(obj: &Objects, units: &[Unit], mut node: Node, m: usize) -> Vec<Node> 
     slots.into_iter().flatten().collect()
 }
 
+/// Cuts a set into at most `m` pieces seeded by a greedy cover: the leaf balls (inscribed,
+/// so without excess of their own), dilated by the least `δ` for which `m` of them, picked
+/// greedily by the voxels they add, reach every leaf set's centre; each leaf set then goes to
+/// the seed it is nearest to in additively weighted distance `|x − c| − r`.
+fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Option<Vec<Node>> {
+    let ids = &node.units;
+    if m < 2 || ids.len() <= m {
+        return None;
+    }
+    // Coverage is tested on at most 4096 leaf sets (an even sample, weights scaled).
+    let stride = ids.len().div_ceil(4096);
+    let sample: Vec<u32> = ids.iter().step_by(stride).copied().collect();
+    let pos: Vec<[f64; 3]> = sample.iter().map(|&k| centre_of(&units[k as usize])).collect();
+    let w: Vec<u64> = sample.iter().map(|&k| units[k as usize].count).collect();
+    let ball = |k: u32| {
+        let b = units[k as usize].ball;
+        let c: [f64; 3] = std::array::from_fn(|a| b.c[a] as f64 / Q as f64);
+        (c, (b.r2.max(0) as f64).sqrt() / Q as f64)
+    };
+    let mut cand: Vec<u32> = ids.clone();
+    cand.sort_by_key(|&k| (std::cmp::Reverse(units[k as usize].ball.r2), k));
+    cand.truncate(128);
+    let cb: Vec<([f64; 3], f64)> = cand.iter().map(|&k| ball(k)).collect();
+    let greedy = |delta: f64| -> Option<Vec<usize>> {
+        let mut covered = vec![false; pos.len()];
+        let mut left = pos.len();
+        let mut picks = Vec::new();
+        while left > 0 {
+            if picks.len() == m {
+                return None;
+            }
+            let (mut best, mut bw) = (usize::MAX, 0u64);
+            for (j, (c, r)) in cb.iter().enumerate() {
+                let reach = (r + delta).powi(2);
+                let gain: u64 = (0..pos.len())
+                    .filter(|&i| !covered[i] && d2f(pos[i], *c) <= reach)
+                    .map(|i| w[i])
+                    .sum();
+                if gain > bw {
+                    bw = gain;
+                    best = j;
+                }
+            }
+            if best == usize::MAX {
+                return None;
+            }
+            let (c, r) = cb[best];
+            for i in 0..pos.len() {
+                if !covered[i] && d2f(pos[i], c) <= (r + delta).powi(2) {
+                    covered[i] = true;
+                    left -= 1;
+                }
+            }
+            picks.push(best);
+        }
+        Some(picks)
+    };
+    let (lo0, hi0) = {
+        let mut lo = [f64::MAX; 3];
+        let mut hi = [f64::MIN; 3];
+        for p in &pos {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        (lo, hi)
+    };
+    let diam = d2f(lo0, hi0).sqrt() + 1.0;
+    let (mut lo, mut hi) = (0.0, diam);
+    let mut picks = greedy(hi)?;
+    for _ in 0..10 {
+        let mid = (lo + hi) / 2.0;
+        match greedy(mid) {
+            Some(p) => {
+                picks = p;
+                hi = mid;
+            }
+            None => lo = mid,
+        }
+    }
+    if picks.len() < 2 {
+        return None;
+    }
+    let mut sets: Vec<Vec<u32>> = vec![Vec::new(); picks.len()];
+    let all_pos: Vec<[f64; 3]> = ids.iter().map(|&k| centre_of(&units[k as usize])).collect();
+    for (i, p) in all_pos.iter().enumerate() {
+        let s = (0..picks.len())
+            .min_by(|&a, &b| {
+                let (ca, ra) = cb[picks[a]];
+                let (cbb, rb) = cb[picks[b]];
+                (d2f(*p, ca).sqrt() - ra).total_cmp(&(d2f(*p, cbb).sqrt() - rb))
+            })
+            .expect("picks");
+        sets[s].push(ids[i]);
+    }
+    let nodes: Vec<Node> = sets
+        .into_par_iter()
+        .filter(|s| !s.is_empty())
+        .map(|s| make(obj, units, s, node.anc, true))
+        .collect();
+    (nodes.len() >= 2).then_some(nodes)
+}
+
 /// Children per parent for a level of `k` spheres: in proportion to each parent's own excess
-/// (at least one each, at most its number of leaf sets), largest remainders first.
+/// (to the power 0.75; at least one each, at most its number of leaf sets), largest remainders
+/// first.
 fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     let n = parents.len();
     let cap: Vec<usize> = parents.iter().map(|p| p.units.len()).collect();
@@ -304,7 +444,8 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
         if open.is_empty() {
             break;
         }
-        let w: Vec<f64> = open.iter().map(|&i| parents[i].own as f64 + 1.0).collect();
+        // Excess^0.75: measured a little better than plain proportion on Al, bunny and dragon.
+        let w: Vec<f64> = open.iter().map(|&i| (parents[i].own as f64 + 1.0).powf(0.75)).collect();
         let tw: f64 = w.iter().sum();
         let mut given = 0;
         let mut rem: Vec<(f64, usize)> = Vec::new();
@@ -335,9 +476,12 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     m
 }
 
+/// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
+const FULL_EFFORT: usize = 1024;
+
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
-/// (ascending). Levels of at most `refine_max` spheres get Lloyd rounds among siblings.
-pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize], refine_max: usize) -> Vec<Snapshot> {
+/// (ascending).
+pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot> {
     let all: Vec<u32> = (0..units.len() as u32).collect();
     let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
     let mut out: Vec<Snapshot> = Vec::new();
@@ -347,22 +491,35 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize], refine_max: usiz
             .into_par_iter()
             .zip(m)
             .map(|(n, m)| {
-                let mut g = pieces(obj, units, n, m);
-                g.sort_by_key(|n| n.units[0]);
-                if g.len() <= refine_max {
-                    refine(obj, units, &mut g);
+                // Several ways to cut the set; the one with the least excess wins.
+                // Levels of many spheres take the cheapest way only.
+                let mut tries: Vec<Vec<Node>> = Vec::new();
+                if m <= 64 && k <= FULL_EFFORT {
+                    tries.push(pieces(obj, units, n.clone(), m, true));
                 }
-
-                g.sort_by_key(|n| n.units[0]);
-                g
+                if k <= FULL_EFFORT {
+                    if let Some(g) = cover_pieces(obj, units, &n, m) {
+                        tries.push(more_pieces(obj, units, g, m, false));
+                    }
+                }
+                tries.push(pieces(obj, units, n, m, false));
+                tries
+                    .into_iter()
+                    .map(|mut g| {
+                        g.sort_by_key(|n| n.units[0]);
+                        if k <= FULL_EFFORT {
+                            refine(obj, units, &mut g);
+                        }
+                        g.sort_by_key(|n| n.units[0]);
+                        let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
+                        (union_excess(obj, &balls), g)
+                    })
+                    .min_by_key(|t| t.0)
+                    .expect("one way")
+                    .1
             })
             .collect();
         alive = groups.into_iter().flatten().collect();
-        if std::env::var("HDMA_DEBUG").is_ok() {
-            let mut v: Vec<_> = alive.iter().map(|n| (n.ball.r2, n.own, n.units.len())).collect();
-            v.sort();
-            eprintln!("k={k} top: {:?}", &v[v.len().saturating_sub(6)..]);
-        }
         out.push(Snapshot {
             balls: alive.iter().map(|n| n.ball).collect(),
             parent: if out.is_empty() { Vec::new() } else { alive.iter().map(|n| n.anc).collect() },

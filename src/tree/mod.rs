@@ -3,10 +3,11 @@
 //! sphere-tree (Section 3.2) and extended sphere-tree (Algorithm 2), in world space (the
 //! input's voxel-index space).
 //!
-//! Files: `paper.rs` (the paper's level loop), `tight.rs` (the tight level loop), `fit.rs`
-//! (fitting spheres to voxel sets), `link.rs` (parents through the power labels), `budget.rs`
-//! (an exact sphere budget), `lattice.rs` (exact sphere/lattice arithmetic and the error
-//! count), `objects.rs` (the object voxels as rows). Every per-voxel stage of the pyramid goes
+//! Files: `paper.rs` (the paper's level loop), `tight.rs` (the tight tree: leaves, then
+//! `divide.rs` splits the leaf sets top down into levels), `fit.rs` (one sphere fitted to a
+//! voxel set), `link.rs` (labels to balls), `budget.rs` (an exact sphere budget for the paper's
+//! trees), `lattice.rs` (exact sphere/lattice arithmetic and the error count), `objects.rs` (the
+//! object voxels as rows). Every per-voxel stage of the pyramid goes
 //! through a [`Backend`].
 //! World placement: a voxel `v` of a level of scale `s` (= f^(N−L)) covers the finest voxels
 //! `s·v .. s·v + s − 1` and has its centre at `s·v + (s − 1)/2` on each real axis.
@@ -32,9 +33,10 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algorithm {
-    /// Tight levels (default): the pyramid's power labels give every object voxel one sphere
-    /// per level, each sphere is fitted to its voxels (free centre, exact radius), Lloyd rounds
-    /// move children between parents. Exact coverage (G1) and path coverage (G2p).
+    /// Tight levels (default): the leaves are the exact RDMA; every object voxel belongs to the
+    /// leaf set of its power label; the leaf sets are split top down into levels of 1, B, B², …
+    /// spheres, each fitted to its voxels (free centre, exact radius). Exact coverage (G1) and
+    /// path coverage (G2p) by construction.
     #[default]
     Tight,
     /// Section 3.2: every level is the exact RDMA of its pyramid level; parent(s) = C_{L−1}(S(c_s)).
@@ -79,8 +81,6 @@ pub struct BuildOptions {
     /// Tight tree: every parent sphere contains each of its child spheres (G2), not only the
     /// object voxels of its children.
     pub nested: bool,
-    /// Tight tree: effort of the fit.
-    pub fit: fit::FitParams,
     /// Keep only the levels of at most this many spheres, and make the finest kept level the
     /// best set of at most this many spheres (leaves are then no longer the exact RDMA).
     pub max_spheres: Option<usize>,
@@ -97,7 +97,6 @@ impl Default for BuildOptions {
             dag: false,
             check_leaves: false,
             nested: false,
-            fit: fit::FitParams::default(),
             max_spheres: None,
             branch: 8,
         }
@@ -160,6 +159,12 @@ pub struct SphereTree {
     pub object_voxels: u64,
     /// Levels, root first.
     pub levels: Vec<Level>,
+    /// Built with `--nested`: every sphere lies inside its parent (G2).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub nested: bool,
+    /// Built with `--max-spheres K`: the finest level is a budget cut, not the exact leaves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_spheres: Option<usize>,
 }
 
 /// Where the time of a build went.
@@ -395,6 +400,8 @@ pub fn build<B: Backend>(
         dims: grid.dims().to_vec(),
         object_voxels,
         levels: out_levels,
+        nested: opts.nested,
+        max_spheres: opts.max_spheres,
     };
     Ok((tree, st))
 }

@@ -13,9 +13,9 @@ use crate::volume::Grid;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Level sizes: 1, B, B², … below `n` leaf sets; with a budget `k`, those below `k`, then `k`.
+/// Level sizes: 1, B, B², … up to an eighth of the `n` leaf sets; with a budget `k`, those below `k`, then `k`.
 pub fn targets(n: usize, branch: usize, budget: Option<usize>) -> Vec<usize> {
-    let cap = budget.map_or(n / 2, |k| k.min(n).saturating_sub(1));
+    let cap = budget.map_or(n / 8, |k| k.min(n).saturating_sub(1));
     let mut t = Vec::new();
     let mut k = 1usize;
     while k <= cap.max(1) && k < n {
@@ -68,7 +68,7 @@ pub(super) fn levels<B: Backend>(
     let units = units(objects, &set, &leaf_balls);
     drop(set);
     let sizes = targets(units.len(), opts.branch, opts.max_spheres);
-    let snaps = divide(objects, &units, &sizes, opts.fit.search_max_parents);
+    let snaps = divide(objects, &units, &sizes);
     drop(units);
     st.fitting += t.elapsed();
     let mut levels: Vec<Work> = Vec::new();
@@ -116,5 +116,30 @@ pub(super) fn levels<B: Backend>(
             exact: false,
         });
     }
+    if opts.nested {
+        nest(&mut levels);
+    }
     Ok(levels)
+}
+
+/// Grows every parent until it holds each child sphere (G2), finest level first.
+fn nest(levels: &mut [Work]) {
+    for li in 0..levels.len().saturating_sub(1) {
+        let (fine, coarse) = levels.split_at_mut(li + 1);
+        let (fine, coarse) = (&fine[li], &mut coarse[0]);
+        for (s, b) in fine.spheres.iter().zip(&fine.fballs) {
+            let Some(p) = s.parent else { continue };
+            let pb = &mut coarse.fballs[p as usize];
+            let dd: i64 = (0..3).map(|a| (pb.c[a] - b.c[a]).pow(2)).sum();
+            // The child's real radius, in 1/Q units.
+            let rc = s.radius * Q as f64;
+            let need = ((dd as f64).sqrt() + rc).powi(2).ceil() as i64 + 2;
+            if need > pb.r2 {
+                pb.r2 = need;
+            }
+        }
+        for (s, b) in coarse.spheres.iter_mut().zip(&coarse.fballs) {
+            s.radius = radius_of(b.r2);
+        }
+    }
 }
