@@ -332,14 +332,17 @@ def render(res):
     lines = [
         f"makeTreeMedial {res['commit'] or '?'}: `{' '.join(res['flags'])}`",
         "",
-        "| object | level | spheres | excess % | missed voxels | toolkit time (wall) |",
+        "| object | level | spheres | excess % | missed voxels | toolkit wall / user CPU |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for o in res["objects"]:
         run = o.get("run") or {}
-        t = f"{run['wall_s']:.0f} s" if run.get("wall_s") is not None else "?"
+        t = "?"
+        if run.get("wall_s") is not None:
+            t = f"{run['wall_s']:.0f} s / {run['user_s']:.0f} s"
         if not o.get("levels"):
-            lines.append(f"| {o['name']} | – | – | – | – | {t} (no output) |")
+            why = f"rc {run.get('rc')}" if run else "not run"
+            lines.append(f"| {o['name']} | – | – | – | – | {t} ({why}, no tree) |")
             continue
         for s in o["levels"]:
             miss = f"{s['missed_voxels']} ({s['missed_pct']:.2f} %)"

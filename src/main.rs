@@ -93,7 +93,8 @@ struct TreeArgs {
     #[arg(long)]
     nested: bool,
     /// At most K spheres: the levels of at most K spheres and, as the finest level, the best
-    /// cut of the tree with at most K spheres.
+    /// set of at most K spheres (tight tree: exactly K where the object has enough leaves;
+    /// paper trees: the best cut of the tree); flat, urdf and obj exports take that level.
     #[arg(long, value_name = "K")]
     max_spheres: Option<usize>,
     /// Tight tree: spheres per level grow by this factor (1, B, B², …).
@@ -217,6 +218,10 @@ enum Command {
         /// Tree JSON files written by `hdma build`.
         #[arg(required = true)]
         trees: Vec<PathBuf>,
+        /// Extra curves from a CSV file of lines `label,spheres,error_percent` (e.g. a peer
+        /// tool measured by benches/toolkit.sh), drawn dashed.
+        #[arg(long)]
+        series: Option<PathBuf>,
         /// Title of the panels (default: the file name).
         #[arg(long)]
         title: Option<String>,
@@ -344,12 +349,13 @@ fn run(cli: Cli) -> Result<i32> {
     }
     if let Command::Plot {
         trees,
+        series,
         title,
         out,
         force,
     } = &command
     {
-        return plot_cmd(trees, title.as_deref(), out, *force);
+        return plot_cmd(trees, series.as_deref(), title.as_deref(), out, *force);
     }
     if let Command::Render {
         tree,
@@ -527,7 +533,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
             let sph = prepare_sph(&tree, &outputs, export, &world)?;
             for (format, o) in &outputs {
-                write_output(&tree, *format, o, *force, export, &world, sph.as_ref())?;
+                write_output(&tree, *format, o, *force, &world, sph.as_ref())?;
             }
             print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
             for (_, o) in &outputs {
@@ -828,12 +834,9 @@ struct ExportArgs {
     /// the others swap their ending in (tree.sph, tree.flat.json, tree.urdf, tree.obj).
     #[arg(long = "format", value_name = "FORMAT")]
     formats: Vec<hdma::export::Format>,
-    /// For flat, urdf and obj: the finest level with at most K spheres (default: the leaves).
-    #[arg(long, value_name = "K")]
-    max_spheres: Option<usize>,
     /// For sph: the branching factor B; nodes with more children get intermediate nodes
     /// (default: the largest child count, lowered until the file has at most 10M lines).
-    #[arg(long, value_name = "B")]
+    #[arg(long = "sph-branch", value_name = "B")]
     branch: Option<usize>,
     /// For sph: keep only the coarsest N levels of the tree.
     #[arg(long, value_name = "N")]
@@ -912,7 +915,6 @@ fn write_output(
     format: hdma::export::Format,
     path: &Path,
     force: bool,
-    export: &ExportArgs,
     world: &hdma::export::World,
     sph: Option<&hdma::export::sph::SphTree>,
 ) -> Result<()> {
@@ -936,7 +938,8 @@ fn write_output(
             write_atomic(path, force, |w| export::sph::write_sph(w, path, t))?;
         }
         Format::Flat | Format::Urdf | Format::Obj => {
-            let level = export::choose_level(tree, export.max_spheres)?;
+            // The finest level: the leaves, or with --max-spheres K the best set of at most K.
+            let level = export::choose_level(tree, tree.max_spheres)?;
             let spheres = export::level_spheres(tree, level, world)?;
             write_atomic(path, force, |w| match format {
                 Format::Flat => export::flat::write_flat(w, path, &spheres),
@@ -1003,7 +1006,13 @@ fn load_build(
     Ok((grid, name, path, None))
 }
 
-fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool) -> Result<i32> {
+fn plot_cmd(
+    tree_paths: &[PathBuf],
+    series: Option<&Path>,
+    title: Option<&str>,
+    out: &Path,
+    force: bool,
+) -> Result<i32> {
     check_writable(out, force)?;
     let mut trees = Vec::new();
     for p in tree_paths {
@@ -1032,9 +1041,17 @@ fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool
             .unwrap_or_default(),
         (None, _) => format!("{} trees", tree_paths.len()),
     };
-    let refs: Vec<(&hdma::tree::SphereTree, &str)> =
-        trees.iter().map(|(t, l)| (t, l.as_str())).collect();
-    let svg = hdma::export::plot::plot_svg_many(&refs, &title);
+    let mut curves: Vec<hdma::export::plot::Series> = trees
+        .iter()
+        .map(|(t, l)| hdma::export::plot::tree_series(t, l))
+        .collect();
+    if let Some(p) = series {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
+        let more = hdma::export::plot::parse_series_csv(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        curves.extend(more);
+    }
+    let svg = hdma::export::plot::plot_series(&curves, &title);
     write_atomic(out, force, |w| {
         w.write_all(svg.as_bytes())
             .map_err(|e| hdma::Error::io(out, e))

@@ -37,6 +37,7 @@ fn every_dgtal_volume_builds_verified_trees() {
                     border: Border::Background,
                     dag: false,
                     check_leaves: false,
+                    ..Default::default()
                 };
                 let (tree, _) = build(&mut CpuBackend, &grid, &opts, &mut |_| {})
                     .unwrap_or_else(|e| panic!("{}: {opts:?}: {e}", path.display()));
@@ -64,6 +65,7 @@ fn sphere_dag_matches_its_definition() {
         border: Border::Background,
         dag: true,
         check_leaves: false,
+        ..Default::default()
     };
     let (tree, _) = build(&mut CpuBackend, &grid, &opts, &mut |_| {}).unwrap();
     // Finest level pair, from brute-force labels.

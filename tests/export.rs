@@ -242,6 +242,8 @@ fn sph_several_roots_and_wide_node() {
         dims: vec![20, 20, 20],
         object_voxels: 1,
         levels: vec![level(roots), level(kids)],
+        nested: false,
+        max_spheres: None,
     };
     let t = to_sph(
         &tree,
@@ -498,7 +500,7 @@ fn cli_build_formats() {
         "json",
         "--format",
         "sph",
-        "--branch",
+        "--sph-branch",
         "1000",
     ]);
     assert!(!o.status.success());
@@ -527,8 +529,12 @@ fn plot_svg_and_world_fields() {
     let (_, tree) = tree_of("balls:40", Algorithm::Extended);
     let svg = export::plot::plot_svg(&tree, "balls <40>");
     assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
-    assert_eq!(svg.matches("<polyline").count(), 2);
-    assert_eq!(svg.matches("<circle").count(), 2 * tree.levels.len());
+    assert_eq!(svg.matches("<polyline").count(), 1);
+    assert_eq!(svg.matches("<circle").count(), tree.levels.len());
+    let ext = export::plot::parse_series_csv("# peer\ntool,8,100\ntool,64,20\n").unwrap();
+    assert_eq!(ext.len(), 1);
+    assert_eq!(ext[0].points, vec![(8.0, 100.0), (64.0, 20.0)]);
+    assert!(export::plot::parse_series_csv("tool,x,1").is_err());
     assert!(svg.contains("balls &lt;40&gt;"));
     assert!(!svg.contains("NaN"));
 

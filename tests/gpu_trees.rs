@@ -27,6 +27,7 @@ fn same_trees(
             border,
             dag: false,
             check_leaves: false,
+            ..Default::default()
         };
         let cpu = build(&mut CpuBackend, grid, &opts, &mut |_| {});
         let gpu = build(gpu, grid, &opts, &mut |_| {});

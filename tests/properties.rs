@@ -1,8 +1,10 @@
 //! Properties of the guarantees on fresh random shapes. Every run draws new shapes; a failure
 //! prints the seed, and `HDMA_SEED=<seed>` replays it.
 //!
-//! - G1–G3 hold on every level, for both algorithms, factors 2–4 and both border modes, and
-//!   the error each level claims is the one the independent verifier counts;
+//! - G1–G3 hold on every level, for the tight tree (branch factors, `--nested`, budgets) and
+//!   both paper algorithms (factors 2–4), both border modes; G2p holds for tight and extended
+//!   trees, G2 for extended and nested ones; the error each level claims is the one the
+//!   independent verifier counts over the whole lattice;
 //! - the GPU builds the CPU's tree, bit for bit;
 //! - a tree is the same on every run, on any number of threads;
 //! - translating the object inside a larger grid translates the tree (border mode
@@ -119,6 +121,27 @@ fn shapes(seed: u64, n: usize) -> Vec<(String, Grid)> {
 
 fn configs() -> Vec<BuildOptions> {
     let mut v = Vec::new();
+    // The tight tree: branch factors, strict nesting, exact budgets, both borders.
+    for (branch, nested, max_spheres) in [
+        (8, false, None),
+        (2, false, None),
+        (3, true, None),
+        (4, false, Some(5)),
+        (8, false, Some(1)),
+        (8, true, Some(40)),
+    ] {
+        for border in [Border::Background, Border::Ignore] {
+            v.push(BuildOptions {
+                algorithm: Algorithm::Tight,
+                border,
+                branch,
+                nested,
+                max_spheres,
+                check_leaves: true,
+                ..Default::default()
+            });
+        }
+    }
     for algorithm in [Algorithm::Reversible, Algorithm::Extended] {
         for factor in [2, 3, 4] {
             for border in [Border::Background, Border::Ignore] {
@@ -128,6 +151,7 @@ fn configs() -> Vec<BuildOptions> {
                     border,
                     dag: false,
                     check_leaves: true,
+                    ..Default::default()
                 });
             }
         }
@@ -153,10 +177,22 @@ fn guarantees_hold_on_every_level() {
             let rep = verify(&tree, &g);
             let at = format!("seed {seed} {name} {opts:?}");
             assert!(rep.g1, "{at}: G1 fails: {rep:?}");
-            assert!(rep.leaves_exact, "{at}: G3 fails: {rep:?}");
+            match opts.max_spheres {
+                None => assert_eq!(rep.leaves_exact, Some(true), "{at}: G3 fails: {rep:?}"),
+                Some(k) => {
+                    assert_eq!(rep.leaves_exact, None, "{at}");
+                    assert!(tree.levels.iter().all(|l| l.spheres.len() <= k), "{at}: over budget");
+                }
+            }
             match opts.algorithm {
                 Algorithm::Extended => assert_eq!(rep.g2, Some(true), "{at}: G2 fails: {rep:?}"),
-                Algorithm::Reversible => assert_eq!(rep.g2, None, "{at}"),
+                Algorithm::Tight if opts.nested => {
+                    assert_eq!(rep.g2, Some(true), "{at}: G2 fails: {rep:?}")
+                }
+                _ => assert_eq!(rep.g2, None, "{at}"),
+            }
+            if opts.algorithm != Algorithm::Reversible {
+                assert_eq!(rep.path_uncovered, 0, "{at}: G2p fails: {rep:?}");
             }
             assert!(rep.ok(), "{at}: {rep:?}");
             for (li, (l, r)) in tree.levels.iter().zip(&rep.levels).enumerate() {
@@ -166,11 +202,22 @@ fn guarantees_hold_on_every_level() {
                     l.extra_voxels, r.extra
                 );
             }
-            assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
             assert_eq!(tree.levels.last().unwrap().scale, 1, "{at}");
-            // Scales grow by the factor from the leaves up; every non-root sphere has a parent.
-            for w in tree.levels.windows(2) {
-                assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
+            if opts.algorithm == Algorithm::Tight {
+                // Levels of 1, B, B², … spheres (or the budget), then the leaves.
+                assert_eq!(tree.levels[0].spheres.len(), 1, "{at}");
+                let n = tree.levels.len() - usize::from(opts.max_spheres.is_none());
+                for (j, l) in tree.levels[..n].iter().enumerate() {
+                    let cap = opts.branch.pow(j as u32).min(opts.max_spheres.unwrap_or(usize::MAX));
+                    assert!(l.spheres.len() <= cap, "{at}: level {j} has {}", l.spheres.len());
+                }
+                continue_checks_tight(&tree, &at);
+            } else {
+                // Scales grow by the factor from the leaves up.
+                assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
+                for w in tree.levels.windows(2) {
+                    assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
+                }
             }
             // The file a user writes reads back as the same tree.
             let json = serde_json::to_vec(&tree).unwrap();
@@ -179,7 +226,56 @@ fn guarantees_hold_on_every_level() {
             checked += 1;
         }
     }
-    assert!(checked >= 60 * 6, "only {checked} trees were checked");
+    assert!(checked >= 60 * 18, "only {checked} trees were checked");
+}
+
+/// Every non-root sphere of a tight tree has a parent in the level above, and every parent has
+/// a child (no childless sphere is kept).
+fn continue_checks_tight(tree: &SphereTree, at: &str) {
+    for li in 1..tree.levels.len() {
+        let above = tree.levels[li - 1].spheres.len();
+        let mut has_child = vec![false; above];
+        for s in &tree.levels[li].spheres {
+            let p = s.parent.unwrap_or_else(|| panic!("{at}: level {li} sphere without parent")) as usize;
+            assert!(p < above, "{at}");
+            has_child[p] = true;
+        }
+        assert!(has_child.iter().all(|&c| c), "{at}: level {} has a childless sphere", li - 1);
+    }
+}
+
+/// The path-coverage check can fail: a tight tree whose links are rerouted to far spheres, or
+/// whose middle sphere shrinks, is refused.
+#[test]
+fn path_coverage_check_catches_broken_chains() {
+    let g = hdma::shapes::parse_shape("balls:40").unwrap();
+    let tree = cpu_tree(&g, &BuildOptions::default()).unwrap();
+    assert!(verify(&tree, &g).ok());
+    let li = 2;
+    assert!(tree.levels[li - 1].spheres.len() >= 2);
+    // Shrink one sphere of level li to nothing: the chains through it break (G2p).
+    let mut t = tree.clone();
+    t.levels[li].spheres[0].radius = 0.0;
+    let rep = verify(&t, &g);
+    assert!(rep.path_uncovered > 0 && !rep.ok(), "{rep:?}");
+    // Reroute every child of level li to the parent farthest from it: coverage per level holds
+    // (G1), the chains do not.
+    let mut t = tree.clone();
+    let parents = t.levels[li - 1].spheres.clone();
+    for s in t.levels[li].spheres.iter_mut() {
+        let far = (0..parents.len())
+            .max_by(|&a, &b| {
+                let d = |p: usize| -> f64 {
+                    parents[p].center.iter().zip(&s.center).map(|(x, y)| (x - y).powi(2)).sum()
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        s.parent = Some(far as u32);
+    }
+    let rep = verify(&t, &g);
+    assert!(rep.g1, "{rep:?}");
+    assert!(rep.path_uncovered > 0 && !rep.ok(), "{rep:?}");
 }
 
 #[test]
@@ -341,6 +437,7 @@ fn translating_the_object_translates_the_tree() {
                     border: Border::Background,
                     dag: false,
                     check_leaves: false,
+                    ..Default::default()
                 };
                 let small = cpu_tree(g, &opts).unwrap();
                 if algorithm == Algorithm::Extended && !inside_grid(&small, g.dims()) {

@@ -28,11 +28,9 @@ pub fn grid_tree(grid: &Grid, salt: usize) {
         return;
     }
     let opts = BuildOptions {
-        algorithm: if salt & 1 == 0 {
-            Algorithm::Extended
-        } else {
-            Algorithm::Reversible
-        },
+        algorithm: [Algorithm::Extended, Algorithm::Reversible, Algorithm::Tight][salt % 3],
+        branch: 2 + (salt >> 4) % 7,
+        nested: salt % 3 == 2 && salt & 32 != 0,
         factor: 2 + (salt >> 1) % 3,
         border: if salt & 8 == 0 {
             Border::Background
@@ -41,6 +39,7 @@ pub fn grid_tree(grid: &Grid, salt: usize) {
         },
         dag: false,
         check_leaves: false,
+        ..Default::default()
     };
     let tree = match build(&mut CpuBackend, grid, &opts, &mut |_| {}) {
         Ok((tree, _)) => tree,

@@ -232,7 +232,9 @@ mod tests {
         for d in [2usize, 3] {
             for _ in 0..30 {
                 let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..12)).collect();
-                let g = Grid::from_fn(&dims, |_| rng.gen_bool(0.5)).unwrap();
+                let n: usize = dims.iter().product();
+                let data: Vec<u8> = (0..n).map(|_| rng.gen_bool(0.5) as u8).collect();
+                let g = Grid::from_data(&dims, data).unwrap();
                 let obj = Objects::from_grid(&g);
                 let balls: Vec<FBall> = (0..rng.gen_range(1..6))
                     .map(|_| {

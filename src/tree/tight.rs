@@ -122,24 +122,62 @@ pub(super) fn levels<B: Backend>(
     Ok(levels)
 }
 
-/// Grows every parent until it holds each child sphere (G2), finest level first.
+/// Makes every parent hold each child sphere (G2), finest level first: each parent moves to
+/// the better of its fitted centre and an approximate smallest sphere around its children's
+/// spheres, with the radius that holds them all.
 fn nest(levels: &mut [Work]) {
     for li in 0..levels.len().saturating_sub(1) {
         let (fine, coarse) = levels.split_at_mut(li + 1);
         let (fine, coarse) = (&fine[li], &mut coarse[0]);
+        let mut kids: Vec<Vec<([f64; 3], f64)>> = vec![Vec::new(); coarse.spheres.len()];
         for (s, b) in fine.spheres.iter().zip(&fine.fballs) {
-            let Some(p) = s.parent else { continue };
-            let pb = &mut coarse.fballs[p as usize];
-            let dd: i64 = (0..3).map(|a| (pb.c[a] - b.c[a]).pow(2)).sum();
-            // The child's real radius, in 1/Q units.
-            let rc = s.radius * Q as f64;
-            let need = ((dd as f64).sqrt() + rc).powi(2).ceil() as i64 + 2;
-            if need > pb.r2 {
-                pb.r2 = need;
+            if let Some(p) = s.parent {
+                let c = std::array::from_fn(|a| b.c[a] as f64);
+                kids[p as usize].push((c, s.radius * Q as f64));
             }
         }
+        let d = fine.dims.len();
+        coarse.fballs.par_iter_mut().zip(kids.par_iter()).for_each(|(pb, ks)| {
+            if ks.is_empty() {
+                return;
+            }
+            let reach = |c: [f64; 3]| -> f64 {
+                ks.iter()
+                    .map(|(k, r)| (0..3).map(|a| (c[a] - k[a]).powi(2)).sum::<f64>().sqrt() + r)
+                    .fold(0.0, f64::max)
+            };
+            let c0: [f64; 3] = std::array::from_fn(|a| pb.c[a] as f64);
+            // Bădoiu–Clarkson on the children's spheres: step towards the farthest far side.
+            let mut c = c0;
+            for it in 1..=64 {
+                let (k, r) = ks
+                    .iter()
+                    .max_by(|x, y| {
+                        let e = |z: &([f64; 3], f64)| (0..3).map(|a| (c[a] - z.0[a]).powi(2)).sum::<f64>().sqrt() + z.1;
+                        e(x).total_cmp(&e(y))
+                    })
+                    .expect("children");
+                let dist = (0..3).map(|a| (k[a] - c[a]).powi(2)).sum::<f64>().sqrt();
+                let far: [f64; 3] = if dist > 0.0 {
+                    std::array::from_fn(|a| k[a] + (k[a] - c[a]) / dist * r)
+                } else {
+                    *k
+                };
+                for a in 0..d {
+                    c[a] += (far[a] - c[a]) / (it as f64 + 1.0);
+                }
+            }
+            let c1: [i64; 3] = std::array::from_fn(|a| if a < d { c[a].round() as i64 } else { 0 });
+            let c1f: [f64; 3] = std::array::from_fn(|a| c1[a] as f64);
+            let (best, r) = if reach(c1f) < reach(c0) { (c1, reach(c1f)) } else { (pb.c, reach(c0)) };
+            pb.c = best;
+            pb.r2 = (r * r).ceil() as i64 + 2;
+        });
         for (s, b) in coarse.spheres.iter_mut().zip(&coarse.fballs) {
             s.radius = radius_of(b.r2);
+            for a in 0..d {
+                s.center[a] = b.c[a] as f64 / Q as f64;
+            }
         }
     }
 }
