@@ -836,8 +836,8 @@ struct ExportArgs {
     formats: Vec<hdma::export::Format>,
     /// For sph: the branching factor B; nodes with more children get intermediate nodes
     /// (default: the largest child count, lowered until the file has at most 10M lines).
-    #[arg(long = "sph-branch", value_name = "B")]
-    branch: Option<usize>,
+    #[arg(long, value_name = "B")]
+    sph_branch: Option<usize>,
     /// For sph: keep only the coarsest N levels of the tree.
     #[arg(long, value_name = "N")]
     sph_levels: Option<usize>,
@@ -902,7 +902,7 @@ fn prepare_sph(
         return Ok(None);
     };
     let opts = sph::SphOptions {
-        branch: export.branch,
+        branch: export.sph_branch,
         levels: export.sph_levels,
     };
     let t = sph::to_sph(tree, world, &opts).context(path.display().to_string())?;
