@@ -12,10 +12,12 @@ pub mod layout;
 pub mod limits;
 pub mod mesh;
 pub mod render;
+pub mod robot;
 pub mod shapes;
 pub mod spirv;
 pub mod tree;
 pub mod verify;
+pub mod verify_mesh;
 pub mod volume;
 
 pub use error::{Error, Result};

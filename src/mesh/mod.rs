@@ -6,6 +6,8 @@ use crate::error::{Error, Result};
 
 use std::path::Path;
 
+pub mod bound;
+pub mod clip;
 pub mod formats;
 mod voxelize;
 
