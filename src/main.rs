@@ -164,6 +164,9 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         jobs: usize,
     },
+    /// Spherize every link of a URDF and write the spherized URDF, cuRobo YAML, MJCF and
+    /// per-link trees into a folder (see the README's "Robots").
+    Robot(RobotArgs),
     /// Write the SPIR-V of every kernel (naga's output, one storage binding per buffer).
     Shaders {
         /// Folder for FILE.ENTRY.spv.
@@ -496,7 +499,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             for (_, o) in &outputs {
                 check_output(o, &input.input, *force)?;
             }
-            let (grid, name, _, mesh_world) = load_build(input)?;
+            let (grid, name, _, mesh_world, surface) = load_build(input)?;
             let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
@@ -506,8 +509,11 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     eprintln!("hdma: {s}");
                 }
             };
-            let (tree, stats) =
+            let (mut tree, stats) =
                 build(backend, &grid, &opts, &mut progress).context(name.clone())?;
+            if let Some(s) = &surface {
+                hdma::mesh::bound::bound_tree(&mut tree, s).context(name.clone())?;
+            }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
             let sph = prepare_sph(&tree, &outputs, export, &world)?;
             for (format, o) in &outputs {
@@ -601,6 +607,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             Ok(if failed.is_empty() { 0 } else { 1 })
         }
+        Command::Robot(args) => robot_cmd(backend, args, common),
         Command::Verify { .. }
         | Command::Bench { .. }
         | Command::Shaders { .. }
@@ -689,7 +696,11 @@ fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
         None => println!("G2 nesting: not required ({:?} tree)", tree.algorithm),
     }
     println!("G3 exact leaves: {}", yn(rep.leaves_exact));
-    Ok(if rep.ok() { 0 } else { 1 })
+    let mut ok = rep.ok();
+    if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
+        ok &= robot_cli::verify_mesh_cmd(tree_path, &tree, path, input.mesh.centre_only)?;
+    }
+    Ok(if ok { 0 } else { 1 })
 }
 
 fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
@@ -909,9 +920,14 @@ struct MeshArgs {
     /// for volumes the scale of the exports (world = origin + voxel_size · voxel).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     voxel_size: Option<f64>,
-    /// Meshes: also take every voxel whose cube touches a triangle.
+    /// Meshes: also take every voxel whose cube touches a triangle (implied unless
+    /// --centre-only).
     #[arg(long)]
     conservative: bool,
+    /// Meshes: cover only the voxel centres inside the mesh (the old default) instead of
+    /// bounding every point of every triangle.
+    #[arg(long)]
+    centre_only: bool,
 }
 
 impl Default for MeshArgs {
@@ -920,6 +936,7 @@ impl Default for MeshArgs {
             resolution: 64,
             voxel_size: None,
             conservative: false,
+            centre_only: false,
         }
     }
 }
@@ -933,25 +950,54 @@ impl MeshArgs {
             conservative: self.conservative,
         };
         let mut warn = |m: &str| eprintln!("hdma: warning: {}: {m}", path.display());
+        if !self.centre_only {
+            return Ok(hdma::mesh::bound::load_mesh_bounded(path, &opts, &mut warn)?.0);
+        }
         Ok(hdma::mesh::load_mesh(path, &opts, &mut warn)?)
+    }
+
+    /// [`Self::voxelize`] with the surface pieces that bound the tree (none with --centre-only).
+    fn voxelize_with_surface(
+        &self,
+        path: &Path,
+    ) -> Result<(hdma::mesh::Voxelized, Option<hdma::mesh::bound::Surface>)> {
+        if self.centre_only {
+            return Ok((self.voxelize(path)?, None));
+        }
+        let opts = hdma::mesh::VoxelizeOptions {
+            resolution: self.resolution,
+            voxel_size: self.voxel_size,
+            conservative: true,
+        };
+        let mut warn = |m: &str| eprintln!("hdma: warning: {}: {m}", path.display());
+        let (v, s) = hdma::mesh::bound::load_mesh_bounded(path, &opts, &mut warn)?;
+        Ok((v, Some(s)))
     }
 }
 
 /// [`load`] for `build`, with the placement of a mesh input (exports in mesh units).
+#[allow(clippy::type_complexity)]
 fn load_build(
     input: &Input,
-) -> Result<(Grid, String, Option<PathBuf>, Option<hdma::export::World>)> {
+) -> Result<(
+    Grid,
+    String,
+    Option<PathBuf>,
+    Option<hdma::export::World>,
+    Option<hdma::mesh::bound::Surface>,
+)> {
     if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
-        let v = input.mesh.voxelize(path)?;
+        let (v, surface) = input.mesh.voxelize_with_surface(path)?;
         return Ok((
             v.grid,
             path.display().to_string(),
             Some(path.clone()),
             Some(v.world),
+            surface,
         ));
     }
     let (grid, name, path) = load(input, Some(DEFAULT_SHAPE), true)?;
-    Ok((grid, name, path, None))
+    Ok((grid, name, path, None, None))
 }
 
 fn plot_cmd(tree_paths: &[PathBuf], title: Option<&str>, out: &Path, force: bool) -> Result<i32> {
@@ -1064,3 +1110,6 @@ fn render_cmd(
     );
     Ok(0)
 }
+
+mod robot_cli;
+use robot_cli::{robot_cmd, RobotArgs};

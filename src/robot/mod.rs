@@ -174,6 +174,24 @@ pub fn resolve_mesh(
     }
 }
 
+/// `to` relative to the folder `from` (both absolute), `to` itself when they share no root.
+pub fn relative_path(from: &Path, to: &Path) -> PathBuf {
+    let a: Vec<_> = from.components().collect();
+    let b: Vec<_> = to.components().collect();
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    if common == 0 {
+        return to.to_path_buf();
+    }
+    let mut p = PathBuf::new();
+    for _ in common..a.len() {
+        p.push("..");
+    }
+    for c in &b[common..] {
+        p.push(c.as_os_str());
+    }
+    p
+}
+
 fn positive(v: f64) -> bool {
     v.is_finite() && v > 0.0
 }
@@ -406,7 +424,20 @@ pub fn spherize_robot<B: Backend>(
             files.push(out_dir.join(name));
             Ok(())
         };
-        put(&format!("{stem}.urdf"), writers::spherized_urdf(&urdf, &link_spheres).as_bytes())?;
+        // Visual meshes keep loading from the output folder: their paths are rewritten
+        // relative to it (absolute when no relative path exists).
+        let out_abs = std::fs::canonicalize(parent)
+            .map(|p| p.join(&dname))
+            .unwrap_or_else(|_| out_dir.to_path_buf());
+        let visual = |f: &str| -> Option<String> {
+            let p = resolve_mesh(urdf_path, f, &opts.packages).ok()?;
+            let p = std::fs::canonicalize(p).ok()?;
+            Some(relative_path(&out_abs, &p).display().to_string())
+        };
+        put(
+            &format!("{stem}.urdf"),
+            writers::spherized_urdf(&urdf, &link_spheres, &visual).as_bytes(),
+        )?;
         put(
             &format!("{stem}.curobo.yml"),
             writers::curobo_yaml(&urdf.name, &link_spheres, opts.padding).as_bytes(),

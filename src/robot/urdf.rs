@@ -62,6 +62,8 @@ pub struct Urdf {
     pub name: String,
     pub links: Vec<Link>,
     pub joints: Vec<Joint>,
+    /// Every `<visual>` mesh: the byte range of its `filename` value and the value.
+    pub visual_meshes: Vec<(Range<usize>, String)>,
     pub text: String,
 }
 
@@ -166,6 +168,14 @@ pub fn parse(text: String) -> Result<Urdf, String> {
     let name = root.attribute("name").unwrap_or("robot").to_string();
     let mut links = Vec::new();
     let mut joints = Vec::new();
+    let mut visual_meshes = Vec::new();
+    for v in root.descendants().filter(|n| n.has_tag_name("visual")) {
+        for m in v.descendants().filter(|n| n.has_tag_name("mesh")) {
+            if let Some(a) = m.attributes().find(|a| a.name() == "filename") {
+                visual_meshes.push((a.range_value(), a.value().to_string()));
+            }
+        }
+    }
     for n in root.children().filter(|c| c.is_element()) {
         match n.tag_name().name() {
             "link" => {
@@ -274,6 +284,7 @@ pub fn parse(text: String) -> Result<Urdf, String> {
         name,
         links,
         joints,
+        visual_meshes,
         text,
     })
 }

@@ -21,10 +21,22 @@ fn xml_escape(s: &str) -> String {
 /// The URDF text with every link that has spheres getting them as its collision elements
 /// (its old `<collision>` elements removed, the spheres written where the first one was);
 /// visuals, inertials, joints and links without spheres are kept byte for byte.
-pub fn spherized_urdf(urdf: &Urdf, spheres: &[LinkSpheres]) -> String {
+///
+/// `visual_path` maps a visual mesh `filename` to the text to write instead (e.g. a path from
+/// the output folder); `None` keeps it.
+pub fn spherized_urdf(
+    urdf: &Urdf,
+    spheres: &[LinkSpheres],
+    visual_path: &dyn Fn(&str) -> Option<String>,
+) -> String {
     let text = &urdf.text;
     // (start, end, replacement) edits, sorted by start.
     let mut edits: Vec<(usize, usize, String)> = Vec::new();
+    for (r, name) in &urdf.visual_meshes {
+        if let Some(p) = visual_path(name) {
+            edits.push((r.start, r.end, xml_escape(&p)));
+        }
+    }
     for ls in spheres {
         let Some(link) = urdf.links.iter().find(|l| l.name == ls.link) else {
             continue;
