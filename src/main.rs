@@ -499,6 +499,8 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             for (_, o) in &outputs {
                 check_output(o, &input.input, *force)?;
             }
+            let is_mesh = input.input.as_ref().is_some_and(|p| hdma::mesh::is_mesh_path(p));
+            robot_cli::check_units(&outputs, is_mesh, input.mesh.voxel_size)?;
             let (grid, name, _, mesh_world, surface) = load_build(input)?;
             let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
@@ -515,15 +517,36 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 hdma::mesh::bound::bound_tree(&mut tree, s).context(name.clone())?;
             }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
-            let sph = prepare_sph(&tree, &outputs, export, &world)?;
+            // One format's failure costs no other: each is written or reported on its own.
+            let sph = prepare_sph(&tree, &outputs, export, &world);
+            let mut failed = Vec::new();
+            let mut wrote = Vec::new();
             for (format, o) in &outputs {
-                write_output(&tree, *format, o, *force, export, &world, sph.as_ref())?;
+                let r = match (&sph, *format) {
+                    (Err(e), hdma::export::Format::Sph) => Err(anyhow::anyhow!("{}", error_line(e))),
+                    (sph, _) => write_output(
+                        &tree,
+                        *format,
+                        o,
+                        *force,
+                        export,
+                        &world,
+                        sph.as_ref().ok().and_then(|t| t.as_ref()),
+                    ),
+                };
+                match r {
+                    Ok(()) => wrote.push(o),
+                    Err(e) => failed.push(e),
+                }
             }
             print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
-            for (_, o) in &outputs {
+            for o in wrote {
                 println!("wrote {}", o.display());
             }
-            Ok(0)
+            for e in &failed {
+                eprintln!("hdma: error: {}", error_line(e));
+            }
+            Ok(if failed.is_empty() { 0 } else { 2 })
         }
         Command::Batch {
             inputs,
@@ -793,14 +816,26 @@ struct ExportArgs {
     /// For flat, urdf and obj: the finest level with at most K spheres (default: the leaves).
     #[arg(long, value_name = "K")]
     max_spheres: Option<usize>,
-    /// For sph: the branching factor B; nodes with more children get intermediate nodes
-    /// (default: the largest child count, lowered until the file has at most 10M lines).
+    /// For sph: the branching factor B (default 8, the spheretree toolkit's; with
+    /// --sph-regroup: the largest child count, lowered until the file has at most 10M lines).
     #[arg(long, value_name = "B")]
     branch: Option<usize>,
-    /// For sph: keep only the coarsest N levels of the tree.
+    /// For sph: the file's levels (default 3, the toolkit's depth; with --sph-regroup: keep
+    /// only the coarsest N levels of the tree).
     #[arg(long, value_name = "N")]
     sph_levels: Option<usize>,
-    /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel.
+    /// For sph: write the tree's own levels regrouped to branch B (intermediate levels
+    /// where nodes have more children) instead of a complete B-ary tree of N levels.
+    #[arg(long)]
+    sph_regroup: bool,
+    /// For urdf: the robot's name (default: the output's file name).
+    #[arg(long, value_name = "NAME")]
+    robot_name: Option<String>,
+    /// For urdf: the link's name (default: the robot's name).
+    #[arg(long, value_name = "NAME")]
+    link_name: Option<String>,
+    /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel; for a
+    /// mesh, a shift added to the mesh's own coordinates.
     #[arg(
         long,
         value_delimiter = ',',
@@ -839,7 +874,12 @@ impl ExportArgs {
             let [x, y, z] = o.as_slice() else {
                 bail!("--origin: expected X,Y,Z");
             };
-            w.origin = [*x, *y, *z];
+            // A volume's voxel (0,0,0) goes to X,Y,Z; a mesh keeps its own coordinates,
+            // shifted by X,Y,Z.
+            w.origin = match default {
+                Some(d) => [d.origin[0] + x, d.origin[1] + y, d.origin[2] + z],
+                None => [*x, *y, *z],
+            };
         }
         if let (None, Some(s)) = (default, voxel_size) {
             w.voxel_size = s;
@@ -860,11 +900,21 @@ fn prepare_sph(
     let Some((_, path)) = outputs.iter().find(|(f, _)| *f == Format::Sph) else {
         return Ok(None);
     };
-    let opts = sph::SphOptions {
-        branch: export.branch,
-        levels: export.sph_levels,
-    };
-    let t = sph::to_sph(tree, world, &opts).context(path.display().to_string())?;
+    let t = if export.sph_regroup {
+        let opts = sph::SphOptions {
+            branch: export.branch,
+            levels: export.sph_levels,
+        };
+        sph::to_sph(tree, world, &opts)
+    } else {
+        sph::to_sph_fixed(
+            tree,
+            world,
+            export.branch.unwrap_or(sph::DEFAULT_BRANCH),
+            export.sph_levels.unwrap_or(sph::DEFAULT_LEVELS),
+        )
+    }
+    .context(path.display().to_string())?;
     Ok(Some(t))
 }
 
@@ -902,7 +952,11 @@ fn write_output(
             let spheres = export::level_spheres(tree, level, world)?;
             write_atomic(path, force, |w| match format {
                 Format::Flat => export::flat::write_flat(w, path, &spheres),
-                Format::Urdf => export::urdf::write_urdf(w, path, &name, &spheres),
+                Format::Urdf => {
+                    let robot = export.robot_name.as_deref().unwrap_or(&name);
+                    let link = export.link_name.as_deref().unwrap_or(robot);
+                    export::urdf::write_urdf_named(w, path, robot, link, &spheres)
+                }
                 _ => export::obj::write_obj(w, path, &spheres),
             })?;
         }

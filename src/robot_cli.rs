@@ -153,3 +153,25 @@ pub fn verify_mesh_cmd(
     println!("mesh bound: {}", if ok { "holds" } else { "FAILS" });
     Ok(ok)
 }
+
+/// Outputs that carry units (URDF: metres) refuse a volume without `--voxel-size`: its voxels
+/// have no unit (a mesh's coordinates are its units).
+pub fn check_units(
+    outputs: &[(hdma::export::Format, PathBuf)],
+    is_mesh: bool,
+    voxel_size: Option<f64>,
+) -> Result<()> {
+    if is_mesh || voxel_size.is_some() {
+        return Ok(());
+    }
+    if let Some((_, p)) = outputs
+        .iter()
+        .find(|(f, _)| *f == hdma::export::Format::Urdf)
+    {
+        bail!(
+            "{}: URDF is in metres and a volume's voxels have no unit: give --voxel-size (metres per voxel)",
+            p.display()
+        );
+    }
+    Ok(())
+}

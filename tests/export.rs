@@ -454,9 +454,16 @@ fn cli_build_formats() {
     ]);
     assert!(o.status.success());
     let tree = hdma::verify::read_tree(&base).unwrap();
-    let c = &tree.levels[0].spheres[0].center;
-    let r = t.levels[0][0].1;
-    assert!((r.center[1] - (-2.0 + 0.5 * c[1])).abs() < 1e-6);
+    // The .sph's deepest level (branch 8, 3 levels: at most 64 slots) is the finest level of
+    // the tree with at most 64 spheres, in world units.
+    let l = tree.levels.iter().rposition(|l| l.spheres.len() <= 64).unwrap();
+    let deepest = t.levels.last().unwrap();
+    assert_eq!(deepest.len(), tree.levels[l].spheres.len());
+    let c = &tree.levels[l].spheres[0].center;
+    assert!(deepest
+        .iter()
+        .any(|(_, r)| (r.center[1] - (-2.0 + 0.5 * c[1])).abs() < 1e-6
+            && (r.center[0] - (1.0 + 0.5 * c[0])).abs() < 1e-6));
     // Existing outputs are refused without --force, before anything is built or written.
     let o = hdma(&[
         "build",
@@ -500,11 +507,15 @@ fn cli_build_formats() {
         "sph",
         "--branch",
         "1000",
+        "--sph-levels",
+        "4",
     ]);
-    assert!(!o.status.success());
+    assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("big.sph") && e.contains("lines"), "{e}");
-    assert!(!big.exists());
+    // One format's failure costs no other: the JSON is written, the .sph is not.
+    assert!(big.exists());
+    assert!(!dir.path().join("big.sph").exists());
     let o = hdma(&[
         "build",
         "--backend",

@@ -722,12 +722,14 @@ fn cli_builds_and_verifies_meshes() {
     // The tree file records the mesh placement (voxel 2 = 40 / 20).
     let w = export::read_world(&out).unwrap();
     assert!((w.voxel_size - 2.0).abs() < 1e-12, "{w:?}");
-    // Leaves in mesh units: inside the frame's box (x ∈ [5, 45], z ∈ [−3, 17]).
+    // Leaves in mesh units: inside the frame's box (x ∈ [5, 45], z ∈ [−3, 17]) widened by
+    // one voxel (2), since the default (bounded) voxelization also takes every voxel that
+    // touches the surface.
     let fl = export::flat::read_flat(&dir.path().join("frame.flat.json")).unwrap();
     assert!(!fl.is_empty());
     for s in &fl {
         assert!(
-            s.origin[0] > 5.0 && s.origin[0] < 45.0 && s.origin[2] > -3.0 && s.origin[2] < 17.0
+            s.origin[0] > 3.0 && s.origin[0] < 47.0 && s.origin[2] > -5.0 && s.origin[2] < 19.0
         );
         assert!(s.radius >= 2.0 - 1e-9, "radius {} (voxel 2)", s.radius);
     }

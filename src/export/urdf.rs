@@ -13,11 +13,39 @@ pub fn write_urdf(
     name: &str,
     spheres: &[WorldSphere],
 ) -> Result<()> {
-    let name = sanitize_name(name);
+    write_urdf_named(w, path, name, name, spheres)
+}
+
+/// [`write_urdf`] with the robot and link names apart. The link gets an `<inertial>`
+/// (consumers such as PyBullet warn without one): mass 1 at the spheres' centroid, the inertia
+/// of a solid ball of that mass holding every sphere (a placeholder: the densities are not
+/// known).
+pub fn write_urdf_named(
+    w: &mut dyn Write,
+    path: &Path,
+    robot: &str,
+    link: &str,
+    spheres: &[WorldSphere],
+) -> Result<()> {
+    let (robot, name) = (sanitize_name(robot), sanitize_name(link));
     let mut s = String::with_capacity(160 * spheres.len() + 128);
     s.push_str("<?xml version=\"1.0\"?>\n");
     s.push_str(&format!(
-        "<robot name=\"{name}\">\n  <link name=\"{name}\">\n"
+        "<robot name=\"{robot}\">\n  <link name=\"{name}\">\n"
+    ));
+    let n = spheres.len().max(1) as f64;
+    let c: [f64; 3] =
+        std::array::from_fn(|a| spheres.iter().map(|sp| sp.center[a]).sum::<f64>() / n);
+    let big = spheres
+        .iter()
+        .map(|sp| {
+            ((0..3).map(|a| (sp.center[a] - c[a]).powi(2)).sum::<f64>()).sqrt() + sp.radius
+        })
+        .fold(0.0, f64::max);
+    let i = (0.4 * big * big).max(1e-12);
+    s.push_str(&format!(
+        "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"1\"/>\n      <inertia ixx=\"{i}\" ixy=\"0\" ixz=\"0\" iyy=\"{i}\" iyz=\"0\" izz=\"{i}\"/>\n    </inertial>\n",
+        c[0], c[1], c[2]
     ));
     for (i, sp) in spheres.iter().enumerate() {
         let [x, y, z] = sp.center;
