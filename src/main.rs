@@ -828,6 +828,10 @@ struct ExportArgs {
     /// where nodes have more children) instead of a complete B-ary tree of N levels.
     #[arg(long)]
     sph_regroup: bool,
+    /// For obj: subdivisions of the icosahedron drawn for each sphere (0: 20 faces, 1: 80,
+    /// 2: 320, 3: 1280); each polyhedron contains its sphere.
+    #[arg(long, value_name = "D", default_value_t = hdma::export::obj::DEFAULT_DETAIL)]
+    obj_detail: usize,
     /// For urdf: the robot's name (default: the output's file name).
     #[arg(long, value_name = "NAME")]
     robot_name: Option<String>,
@@ -957,7 +961,7 @@ fn write_output(
                     let link = export.link_name.as_deref().unwrap_or(robot);
                     export::urdf::write_urdf_named(w, path, robot, link, &spheres)
                 }
-                _ => export::obj::write_obj(w, path, &spheres),
+                _ => export::obj::write_obj_detail(w, path, &spheres, export.obj_detail),
             })?;
         }
     }

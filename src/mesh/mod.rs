@@ -9,6 +9,7 @@ use std::path::Path;
 pub mod bound;
 pub mod clip;
 pub mod formats;
+pub mod polyhedra;
 mod voxelize;
 
 pub use voxelize::{boundary_edges, consistently_oriented, voxelize, VoxelizeOptions, Voxelized};
