@@ -1,8 +1,10 @@
 //! Headless batch processing: many inputs, one device, resumable, shardable.
 //!
-//! Inputs are files, folders (searched recursively for the supported extensions), manifests
-//! (one input per line, relative to the manifest; `#` starts a comment) and built-in shapes
-//! written `shape:NAME[:SIZE[:SEED]]`. The list is sorted, so `--shard I/N` (every N-th item from
+//! Inputs are files (volumes, meshes, URDF robots), folders (searched recursively for the
+//! supported extensions), manifests (any other file: one input per line, relative to the
+//! manifest; `#` starts a comment) and built-in shapes written `shape:NAME[:SIZE[:SEED]]`.
+//! A mesh is voxelized and bounded as `hdma build` does ([`BatchExtras::voxelize`]); a robot
+//! is spherized as `hdma robot` does, into the folder `NAME/`. The list is sorted, so `--shard I/N` (every N-th item from
 //! the I-th) splits it the same way in every process: N array tasks cover it exactly once.
 //! Reading the next input and writing the previous tree run on their own threads while the
 //! current item is built, so one device stays busy.
@@ -23,6 +25,10 @@ use std::time::Instant;
 pub enum Source {
     /// A volume file.
     File(PathBuf),
+    /// A mesh file (voxelized).
+    Mesh(PathBuf),
+    /// A URDF robot (spherized into a folder).
+    Robot(PathBuf),
     /// A built-in shape spec (`NAME[:SIZE[:SEED]]`).
     Shape(String),
 }
@@ -39,9 +45,26 @@ impl Item {
     /// The input as the user wrote it.
     pub fn label(&self) -> String {
         match &self.source {
-            Source::File(p) => p.display().to_string(),
+            Source::File(p) | Source::Mesh(p) | Source::Robot(p) => p.display().to_string(),
             Source::Shape(s) => format!("shape:{s}"),
         }
+    }
+}
+
+/// The source kind of a file path, from its extension (`None`: not an input file).
+fn classify(p: &Path) -> Option<Source> {
+    if is_volume(p) {
+        Some(Source::File(p.to_path_buf()))
+    } else if crate::mesh::is_mesh_path(p) {
+        Some(Source::Mesh(p.to_path_buf()))
+    } else if p
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+    {
+        Some(Source::Robot(p.to_path_buf()))
+    } else {
+        None
     }
 }
 
@@ -59,8 +82,8 @@ fn walk(dir: &Path, out: &mut Vec<Source>) -> Result<()> {
     for p in entries {
         if p.is_dir() {
             walk(&p, out)?;
-        } else if is_volume(&p) {
-            out.push(Source::File(p));
+        } else if let Some(s) = classify(&p) {
+            out.push(s);
         }
     }
     Ok(())
@@ -75,8 +98,8 @@ fn add_input(spec: &str, base: &Path, depth: usize, out: &mut Vec<Source>) -> Re
     let meta = std::fs::metadata(&p).map_err(|e| Error::io(&p, e))?;
     if meta.is_dir() {
         walk(&p, out)
-    } else if is_volume(&p) {
-        out.push(Source::File(p));
+    } else if let Some(s) = classify(&p) {
+        out.push(s);
         Ok(())
     } else {
         // A manifest: one input per line.
@@ -111,8 +134,16 @@ pub fn collect_items(inputs: &[String]) -> Result<Vec<Item>> {
     }
     sources.sort();
     sources.dedup();
+    if sources.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{}: no inputs found (volumes .{}, meshes .{}, robots .urdf, shapes shape:NAME)",
+            inputs.join(" "),
+            EXTENSIONS.join(" ."),
+            crate::mesh::EXTENSIONS.join(" .")
+        )));
+    }
     let stem = |s: &Source| match s {
-        Source::File(p) => p
+        Source::File(p) | Source::Mesh(p) | Source::Robot(p) => p
             .file_stem()
             .map(|x| x.to_string_lossy().to_string())
             .unwrap_or_else(|| "input".into()),
@@ -127,13 +158,18 @@ pub fn collect_items(inputs: &[String]) -> Result<Vec<Item>> {
         .map(|s| {
             let st = stem(&s);
             let key = match &s {
-                Source::File(p) => p.display().to_string(),
+                Source::File(p) | Source::Mesh(p) | Source::Robot(p) => p.display().to_string(),
                 Source::Shape(x) => x.clone(),
             };
-            let output = if count[&st] > 1 {
-                format!("{st}-{:08x}.json", fnv(&key) as u32)
+            let name = if count[&st] > 1 {
+                format!("{st}-{:08x}", fnv(&key) as u32)
             } else {
-                format!("{st}.json")
+                st
+            };
+            // A robot's output is a folder.
+            let output = match &s {
+                Source::Robot(_) => name,
+                _ => format!("{name}.json"),
             };
             Item { source: s, output }
         })
@@ -179,6 +215,56 @@ pub struct BatchOptions {
     pub prefetch: usize,
     /// Name of the summary file inside `out_dir` (JSON lines, appended).
     pub summary: String,
+    /// Meshes, robots and export formats.
+    pub extra: BatchExtras,
+}
+
+/// The options of a batch beyond volumes: how meshes are voxelized, how robots are
+/// spherized, and which formats are written beside each tree's JSON.
+#[derive(Clone, Debug)]
+pub struct BatchExtras {
+    /// Mesh voxelization (`resolution`, `voxel_size`, `conservative`).
+    pub voxelize: crate::mesh::VoxelizeOptions,
+    /// Meshes: today's centre cover instead of bounding every triangle.
+    pub centre_only: bool,
+    /// Formats written beside `NAME.json` (sph, flat, urdf, obj; json is always written).
+    pub formats: Vec<crate::export::Format>,
+    /// flat/urdf/obj: the finest level with at most this many spheres.
+    pub max_spheres: Option<usize>,
+    /// sph: branch and levels of the complete tree (defaults 8 and 3).
+    pub branch: Option<usize>,
+    pub sph_levels: Option<usize>,
+    /// obj: icosahedron subdivisions.
+    pub obj_detail: usize,
+    /// Volumes: world length of one voxel for the exports (URDF needs it).
+    pub voxel_size: Option<f64>,
+    /// Robots: everything but the build options (taken from `build`).
+    pub robot: crate::robot::RobotOptions,
+}
+
+impl Default for BatchExtras {
+    fn default() -> Self {
+        BatchExtras {
+            voxelize: Default::default(),
+            centre_only: false,
+            formats: Vec::new(),
+            max_spheres: None,
+            branch: None,
+            sph_levels: None,
+            obj_detail: crate::export::obj::DEFAULT_DETAIL,
+            voxel_size: None,
+            robot: Default::default(),
+        }
+    }
+}
+
+/// The files of an item beyond its JSON, for `formats`.
+fn extra_paths(out: &Path, formats: &[crate::export::Format]) -> Vec<(crate::export::Format, PathBuf)> {
+    formats
+        .iter()
+        .filter(|f| **f != crate::export::Format::Json)
+        .map(|f| (*f, f.path_for(out)))
+        .collect()
 }
 
 /// What happened to one item (one line of the summary file).
@@ -240,11 +326,89 @@ fn clean_stale_temps(dir: &Path) {
     }
 }
 
-fn load(item: &Item, opts: &BatchOptions) -> Result<Grid> {
+/// An input read ahead of the device.
+enum Loaded {
+    /// A grid, with a mesh's placement and surface.
+    Grid(
+        Grid,
+        Option<crate::export::World>,
+        Option<crate::mesh::bound::Surface>,
+    ),
+    /// A robot: spherized on the device thread (it reads its own links).
+    Robot(PathBuf),
+}
+
+fn load(item: &Item, opts: &BatchOptions) -> Result<Loaded> {
     match &item.source {
-        Source::File(p) => read_grid(p, &opts.read, opts.threshold),
-        Source::Shape(s) => crate::shapes::parse_shape(s),
+        Source::File(p) => Ok(Loaded::Grid(read_grid(p, &opts.read, opts.threshold)?, None, None)),
+        Source::Shape(s) => Ok(Loaded::Grid(crate::shapes::parse_shape(s)?, None, None)),
+        Source::Mesh(p) => {
+            let mut warn = |_: &str| {};
+            if opts.extra.centre_only {
+                let v = crate::mesh::load_mesh(p, &opts.extra.voxelize, &mut warn)?;
+                Ok(Loaded::Grid(v.grid, Some(v.world), None))
+            } else {
+                let (v, s) =
+                    crate::mesh::bound::load_mesh_bounded(p, &opts.extra.voxelize, &mut warn)?;
+                Ok(Loaded::Grid(v.grid, Some(v.world), Some(s)))
+            }
+        }
+        Source::Robot(p) => Ok(Loaded::Robot(p.clone())),
     }
+}
+
+/// Writes the formats beyond the JSON for the tree written at `out`.
+fn write_extras(
+    tree: &SphereTree,
+    out: &Path,
+    world: Option<&crate::export::World>,
+    extra: &BatchExtras,
+) -> Result<()> {
+    use crate::export::{self, Format};
+    let w = match world {
+        Some(w) => *w,
+        None => export::World {
+            voxel_size: extra.voxel_size.unwrap_or(1.0),
+            ..Default::default()
+        },
+    };
+    for (f, p) in extra_paths(out, &extra.formats) {
+        let name = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "object".into());
+        let name = name.strip_suffix(".flat").unwrap_or(&name).to_string();
+        match f {
+            Format::Json => {}
+            Format::Sph => {
+                let t = export::sph::to_sph_fixed(
+                    tree,
+                    &w,
+                    extra.branch.unwrap_or(export::sph::DEFAULT_BRANCH),
+                    extra.sph_levels.unwrap_or(export::sph::DEFAULT_LEVELS),
+                )
+                .map_err(|e| Error::format(&p, e.to_string()))?;
+                write_atomic(&p, true, |wr| export::sph::write_sph(wr, &p, &t))?;
+            }
+            Format::Flat | Format::Urdf | Format::Obj => {
+                if f == Format::Urdf && world.is_none() && extra.voxel_size.is_none() {
+                    return Err(Error::format(
+                        &p,
+                        "URDF is in metres and a volume's voxels have no unit: give --voxel-size (metres per voxel)",
+                    ));
+                }
+                let level = export::choose_level(tree, extra.max_spheres)
+                    .map_err(|e| Error::format(&p, e.to_string()))?;
+                let spheres = export::level_spheres(tree, level, &w)?;
+                write_atomic(&p, true, |wr| match f {
+                    Format::Flat => export::flat::write_flat(wr, &p, &spheres),
+                    Format::Urdf => export::urdf::write_urdf(wr, &p, &name, &spheres),
+                    _ => export::obj::write_obj_detail(wr, &p, &spheres, extra.obj_detail),
+                })?;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn report_built(item: &Item, tree: &SphereTree, st: &BuildStats, read_s: f64) -> ItemReport {
@@ -296,8 +460,27 @@ pub fn run_batch<B: Backend>(
         .open(&summary_path)
         .map_err(|e| Error::io(&summary_path, e))?;
 
+    let complete = |it: &Item| -> bool {
+        let out = opts.out_dir.join(&it.output);
+        match &it.source {
+            // The folder is renamed into place whole: there means complete.
+            Source::Robot(p) => {
+                let stem = p
+                    .file_stem()
+                    .map(|s| crate::export::sanitize_name(&s.to_string_lossy()))
+                    .unwrap_or_default();
+                out.join(format!("{stem}.urdf")).is_file()
+            }
+            _ => {
+                is_complete(&out)
+                    && extra_paths(&out, &opts.extra.formats)
+                        .iter()
+                        .all(|(_, p)| p.is_file())
+            }
+        }
+    };
     let todo: Vec<usize> = (0..items.len())
-        .filter(|&i| opts.force || !is_complete(&opts.out_dir.join(&items[i].output)))
+        .filter(|&i| opts.force || !complete(&items[i]))
         .collect();
     let mut needed = vec![false; items.len()];
     todo.iter().for_each(|&i| needed[i] = true);
@@ -338,7 +521,8 @@ pub fn run_batch<B: Backend>(
 
     std::thread::scope(|scope| -> Result<()> {
         // Reader: inputs ahead of the device.
-        let (load_tx, load_rx) = sync_channel::<(usize, Result<Grid>, f64)>(opts.prefetch.max(1));
+        let (load_tx, load_rx) =
+            sync_channel::<(usize, Result<Loaded>, f64)>(opts.prefetch.max(1));
         let todo_r = &todo;
         scope.spawn(move || {
             for &i in todo_r {
@@ -350,16 +534,22 @@ pub fn run_batch<B: Backend>(
             }
         });
         // Writer: trees to files, behind the device.
-        let (write_tx, write_rx) = sync_channel::<(usize, SphereTree, ItemReport)>(2);
+        let (write_tx, write_rx) = sync_channel::<(
+            usize,
+            SphereTree,
+            Option<crate::export::World>,
+            ItemReport,
+        )>(2);
         let (done_tx, done_rx) = std::sync::mpsc::channel::<(usize, ItemReport)>();
         scope.spawn(move || {
-            for (i, tree, mut rep) in write_rx {
+            for (i, tree, world, mut rep) in write_rx {
                 let out = opts.out_dir.join(&items[i].output);
                 let t = Instant::now();
-                let r = write_atomic(&out, true, |w| {
-                    serde_json::to_writer(&mut *w, &tree)
-                        .map_err(|e| Error::format(&out, e.to_string()))?;
-                    w.write_all(b"\n").map_err(|e| Error::io(&out, e))
+                // The extra formats first: the JSON (what resume checks) comes last.
+                let r = write_extras(&tree, &out, world.as_ref(), &opts.extra).and_then(|()| {
+                    write_atomic(&out, true, |w| {
+                        crate::export::write_tree_json(w, &out, &tree, world.as_ref())
+                    })
                 });
                 let rep = match r {
                     Ok(()) => {
@@ -373,15 +563,57 @@ pub fn run_batch<B: Backend>(
                 }
             }
         });
-        for (i, grid, read_s) in load_rx {
+        for (i, loaded, read_s) in load_rx {
             let item = &items[i];
-            let res = grid.and_then(|g| build(backend, &g, &opts.build, &mut |_| {}));
-            match res {
-                Ok((tree, st)) => {
-                    let rep = report_built(item, &tree, &st, read_s);
-                    write_tx.send((i, tree, rep)).map_err(|_| {
-                        Error::Invalid("internal: the writer thread stopped".into())
-                    })?;
+            match loaded {
+                Ok(Loaded::Robot(p)) => {
+                    let t = Instant::now();
+                    let ro = crate::robot::RobotOptions {
+                        build: opts.build.clone(),
+                        force: true,
+                        ..opts.extra.robot.clone()
+                    };
+                    let out = opts.out_dir.join(&item.output);
+                    let rep = match crate::robot::spherize_robot(backend, &p, &out, &ro, &mut |_| {}) {
+                        Ok(r) => {
+                            let mut seconds = BTreeMap::new();
+                            seconds.insert("build", t.elapsed().as_secs_f64());
+                            ItemReport {
+                                input: item.label(),
+                                output: item.output.clone(),
+                                status: "built",
+                                error: None,
+                                spheres_per_level: r.links.iter().map(|l| l.spheres).collect(),
+                                error_percent_per_level: vec![],
+                                seconds,
+                            }
+                        }
+                        Err(e) => report_failed(item, &e),
+                    };
+                    emit(rep, &mut reports, i, on_event)?;
+                }
+                Ok(Loaded::Grid(g, world, surface)) => {
+                    let res = build(backend, &g, &opts.build, &mut |_| {}).and_then(|(mut tree, st)| {
+                        if let Some(s) = &surface {
+                            crate::mesh::bound::bound_tree(&mut tree, s)?;
+                        }
+                        Ok((tree, st))
+                    });
+                    match res {
+                        Ok((tree, st)) => {
+                            let rep = report_built(item, &tree, &st, read_s);
+                            write_tx.send((i, tree, world, rep)).map_err(|_| {
+                                Error::Invalid("internal: the writer thread stopped".into())
+                            })?;
+                        }
+                        Err(e) => {
+                            let e = match &item.source {
+                                Source::Mesh(p) => Error::format(p, e.to_string()),
+                                _ => e,
+                            };
+                            emit(report_failed(item, &e), &mut reports, i, on_event)?
+                        }
+                    }
                 }
                 Err(e) => emit(report_failed(item, &e), &mut reports, i, on_event)?,
             }

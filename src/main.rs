@@ -163,6 +163,8 @@ enum Command {
         /// Inputs read ahead of the device.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
+        #[command(flatten)]
+        extra: robot_cli::BatchArgs,
     },
     /// Spherize every link of a URDF and write the spherized URDF, cuRobo YAML, MJCF and
     /// per-link trees into a folder (see the README's "Robots").
@@ -556,6 +558,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             shard,
             force,
             jobs,
+            extra,
         } => {
             let mut items = hdma::batch::collect_items(inputs)?;
             let mut summary = "summary.jsonl".to_string();
@@ -568,10 +571,14 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 out_dir: out_dir.clone(),
                 build: tree_args.options(false),
                 threshold: *threshold,
-                read: ReadOptions::default(),
+                read: ReadOptions {
+                    raw_dims: extra.raw_dims.clone(),
+                    raw_bytes: extra.raw_bytes,
+                },
                 force: *force,
                 prefetch: *jobs,
                 summary,
+                extra: extra.extras()?,
             };
             let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let start = Instant::now();

@@ -175,3 +175,82 @@ pub fn check_units(
     }
     Ok(())
 }
+
+/// The options `hdma batch` takes beyond volumes: `.raw` layout, mesh voxelization, export
+/// formats and robot spherization (the same flags as `build` and `robot`).
+#[derive(Args, Clone)]
+pub struct BatchArgs {
+    /// Extents of .raw inputs, e.g. 64,64,32.
+    #[arg(long, value_delimiter = ',')]
+    pub raw_dims: Option<Vec<usize>>,
+    /// Bytes per voxel of .raw inputs (1, 2, 4 or 8, little-endian).
+    #[arg(long)]
+    pub raw_bytes: Option<usize>,
+    #[command(flatten)]
+    pub mesh: super::MeshArgs,
+    /// Formats written beside each NAME.json (repeatable): sph, flat, urdf, obj.
+    #[arg(long = "format", value_name = "FORMAT")]
+    pub formats: Vec<hdma::export::Format>,
+    /// For flat, urdf and obj: the finest level with at most K spheres (default: the leaves).
+    #[arg(long, value_name = "K")]
+    pub max_spheres: Option<usize>,
+    /// For sph: the branching factor (default 8).
+    #[arg(long, value_name = "B")]
+    pub branch: Option<usize>,
+    /// For sph: the file's levels (default 3).
+    #[arg(long, value_name = "N")]
+    pub sph_levels: Option<usize>,
+    /// For obj: icosahedron subdivisions per sphere.
+    #[arg(long, value_name = "D", default_value_t = hdma::export::obj::DEFAULT_DETAIL)]
+    pub obj_detail: usize,
+    /// Robots (.urdf inputs): at most K spheres per link.
+    #[arg(long, value_name = "K")]
+    pub spheres_per_link: Option<usize>,
+    /// Robots: metres added to every radius.
+    #[arg(long, default_value_t = 0.0, value_name = "M", allow_negative_numbers = true)]
+    pub padding: f64,
+    /// Robots: where package://NAME/ points (repeatable).
+    #[arg(long, value_name = "NAME=DIR")]
+    pub package: Vec<String>,
+}
+
+impl BatchArgs {
+    /// The library's batch extras.
+    pub fn extras(&self) -> Result<hdma::batch::BatchExtras> {
+        let mut packages = Vec::new();
+        for p in &self.package {
+            let Some((n, d)) = p.split_once('=') else {
+                bail!("--package {p}: expected NAME=DIR");
+            };
+            packages.push((n.to_string(), PathBuf::from(d)));
+        }
+        if let Some(s) = self.mesh.voxel_size {
+            if !(s.is_finite() && s > 0.0) {
+                bail!("--voxel-size {s}: expected a positive number");
+            }
+        }
+        Ok(hdma::batch::BatchExtras {
+            voxelize: hdma::mesh::VoxelizeOptions {
+                resolution: self.mesh.resolution,
+                voxel_size: self.mesh.voxel_size,
+                conservative: self.mesh.conservative,
+            },
+            centre_only: self.mesh.centre_only,
+            formats: self.formats.clone(),
+            max_spheres: self.max_spheres,
+            branch: self.branch,
+            sph_levels: self.sph_levels,
+            obj_detail: self.obj_detail,
+            voxel_size: self.mesh.voxel_size,
+            robot: hdma::robot::RobotOptions {
+                resolution: self.mesh.resolution,
+                voxel_size: self.mesh.voxel_size,
+                spheres_per_link: self.spheres_per_link,
+                padding: self.padding,
+                packages,
+                centre_only: self.mesh.centre_only,
+                ..Default::default()
+            },
+        })
+    }
+}
