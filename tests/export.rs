@@ -380,11 +380,13 @@ fn flat_urdf_obj_follow_the_chosen_level() {
         text.lines().filter(|l| l.starts_with("f ")).count(),
         k * 2 * obj::SLICES * (obj::STACKS - 1)
     );
-    // Every vertex lies on its sphere.
+    // Every vertex lies on one sphere around its sphere, a little larger: the polyhedron
+    // contains the sphere (its faces are checked in tests/robot_formats.rs).
     for (i, l) in text.lines().filter(|l| l.starts_with("v ")).enumerate() {
         let v: Vec<f64> = l[2..].split(' ').map(|t| t.parse().unwrap()).collect();
         let s = &spheres[i / per];
-        assert!((dist(&[v[0], v[1], v[2]], &s.center) - s.radius).abs() < 1e-9);
+        let d = dist(&[v[0], v[1], v[2]], &s.center);
+        assert!(d >= s.radius && d <= 1.13 * s.radius, "{d} vs {}", s.radius);
     }
 }
 
