@@ -107,6 +107,15 @@ pub fn surface(mesh: &Mesh, dims: [usize; 3]) -> Surface {
     }
     let mut voxels: Vec<(usize, Vec<P3>)> = map.into_iter().collect();
     voxels.sort_by_key(|v| v.0);
+    // Pieces of neighbouring triangles share vertices: keep each once.
+    voxels.par_iter_mut().for_each(|(_, pts)| {
+        pts.sort_by(|a, b| {
+            a[0].total_cmp(&b[0])
+                .then(a[1].total_cmp(&b[1]))
+                .then(a[2].total_cmp(&b[2]))
+        });
+        pts.dedup();
+    });
     Surface { dims, voxels }
 }
 
@@ -117,8 +126,10 @@ pub fn voxelize_bounded(
     opts: &VoxelizeOptions,
     warn: &mut dyn FnMut(&str),
 ) -> Result<(Voxelized, Surface)> {
+    // The surface pieces below mark every voxel whose cube meets a triangle (a superset of
+    // `conservative`'s), so the solid voxelization need not mark them again.
     let o = VoxelizeOptions {
-        conservative: true,
+        conservative: false,
         ..*opts
     };
     let mut v = voxelize(mesh, &o, warn)?;
@@ -246,13 +257,26 @@ pub fn bound_tree(tree: &mut SphereTree, surface: &Surface) -> Result<BoundStats
                     (i / (d[0] * d[1])) as f64,
                 ];
                 let mut best: Option<(u32, f64, f64)> = None; // (sphere, need, growth)
+                // Every piece vertex is within HALF_DIAG of the voxel centre.
+                const HALF_DIAG: f64 = 0.8660254037844387 + 2.0 * PAD;
                 for &s in buckets.at(v) {
                     let (c, r) = spheres[s as usize];
+                    let dv = dist(v, &c);
+                    if dv + HALF_DIAG <= r {
+                        // Holds the whole (widened) cube.
+                        return Ok(None);
+                    }
+                    let covers_centre =
+                        dv <= r * (1.0 + crate::verify::TOL) + crate::verify::TOL;
+                    if !covers_centre && dv - HALF_DIAG > r {
+                        // Holds no piece vertex and cannot be grown for this voxel.
+                        continue;
+                    }
                     let need = pts.iter().map(|p| dist(*p, &c)).fold(0.0, f64::max);
                     if need <= r {
                         return Ok(None);
                     }
-                    if dist(v, &c) > r * (1.0 + crate::verify::TOL) + crate::verify::TOL {
+                    if !covers_centre {
                         continue;
                     }
                     let g = need - r;
