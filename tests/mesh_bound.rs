@@ -144,10 +144,10 @@ fn samples(m: &Mesh, n: usize, seed: u64) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// Volume of the union of a level's spheres in voxels³, counted on a lattice of spacing ½.
+/// Volume of the union of a level's spheres in voxels³, counted on a lattice of spacing ¾ voxel.
 fn union_volume(tree: &SphereTree, l: usize) -> f64 {
     let idx = level_index(tree, l);
-    let h = 0.5;
+    let h = 0.75;
     let mut count = 0u64;
     let ext: [usize; 3] = std::array::from_fn(|a| (idx.n[a] as f64 * idx.cell / h).ceil() as usize);
     for z in 0..ext[2] {
@@ -239,7 +239,7 @@ fn default_mesh_trees_bound_the_mesh() {
         let rep = hdma::verify_mesh::verify_mesh(&bad, &mesh, 4);
         assert!(!rep.bounded(), "{name}: a shrunk leaf still passes");
     }
-    println!("excess volume of bounding (union of the level's spheres, lattice ½ voxel), at equal budgets:");
+    println!("excess volume of bounding (union of the level's spheres, lattice ¾ voxel), at equal budgets:");
     for l in &table {
         println!("{l}");
     }
