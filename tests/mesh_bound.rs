@@ -4,7 +4,7 @@
 //! does not bound); a tree with one radius shrunk fails the check. Real meshes: PyBullet's
 //! bunny, duck (convex decomposition, multi-part) and cloth (an open sheet) are committed under
 //! tests/data/meshes; with the consumer venv (target/ci-venv) also the Laikago chassis, the
-//! Kiva shelf (thin-walled), the teddy (32 convex parts), the PR2 finger and a KUKA link.
+//! Kiva shelf (thin-walled), the teddy (15 convex parts), the PR2 finger and a KUKA link.
 //! Prints the excess volume bounding costs at equal sphere budgets.
 use hdma::export::read_world;
 use hdma::mesh::{bound::to_voxel_space, read_mesh, Mesh};
