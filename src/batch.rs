@@ -259,7 +259,10 @@ impl Default for BatchExtras {
 }
 
 /// The files of an item beyond its JSON, for `formats`.
-fn extra_paths(out: &Path, formats: &[crate::export::Format]) -> Vec<(crate::export::Format, PathBuf)> {
+fn extra_paths(
+    out: &Path,
+    formats: &[crate::export::Format],
+) -> Vec<(crate::export::Format, PathBuf)> {
     formats
         .iter()
         .filter(|f| **f != crate::export::Format::Json)
@@ -340,7 +343,11 @@ enum Loaded {
 
 fn load(item: &Item, opts: &BatchOptions) -> Result<Loaded> {
     match &item.source {
-        Source::File(p) => Ok(Loaded::Grid(read_grid(p, &opts.read, opts.threshold)?, None, None)),
+        Source::File(p) => Ok(Loaded::Grid(
+            read_grid(p, &opts.read, opts.threshold)?,
+            None,
+            None,
+        )),
         Source::Shape(s) => Ok(Loaded::Grid(crate::shapes::parse_shape(s)?, None, None)),
         Source::Mesh(p) => {
             let mut warn = |_: &str| {};
@@ -521,8 +528,7 @@ pub fn run_batch<B: Backend>(
 
     std::thread::scope(|scope| -> Result<()> {
         // Reader: inputs ahead of the device.
-        let (load_tx, load_rx) =
-            sync_channel::<(usize, Result<Loaded>, f64)>(opts.prefetch.max(1));
+        let (load_tx, load_rx) = sync_channel::<(usize, Result<Loaded>, f64)>(opts.prefetch.max(1));
         let todo_r = &todo;
         scope.spawn(move || {
             for &i in todo_r {
@@ -534,12 +540,8 @@ pub fn run_batch<B: Backend>(
             }
         });
         // Writer: trees to files, behind the device.
-        let (write_tx, write_rx) = sync_channel::<(
-            usize,
-            SphereTree,
-            Option<crate::export::World>,
-            ItemReport,
-        )>(2);
+        let (write_tx, write_rx) =
+            sync_channel::<(usize, SphereTree, Option<crate::export::World>, ItemReport)>(2);
         let (done_tx, done_rx) = std::sync::mpsc::channel::<(usize, ItemReport)>();
         scope.spawn(move || {
             for (i, tree, world, mut rep) in write_rx {
@@ -574,31 +576,33 @@ pub fn run_batch<B: Backend>(
                         ..opts.extra.robot.clone()
                     };
                     let out = opts.out_dir.join(&item.output);
-                    let rep = match crate::robot::spherize_robot(backend, &p, &out, &ro, &mut |_| {}) {
-                        Ok(r) => {
-                            let mut seconds = BTreeMap::new();
-                            seconds.insert("build", t.elapsed().as_secs_f64());
-                            ItemReport {
-                                input: item.label(),
-                                output: item.output.clone(),
-                                status: "built",
-                                error: None,
-                                spheres_per_level: r.links.iter().map(|l| l.spheres).collect(),
-                                error_percent_per_level: vec![],
-                                seconds,
+                    let rep =
+                        match crate::robot::spherize_robot(backend, &p, &out, &ro, &mut |_| {}) {
+                            Ok(r) => {
+                                let mut seconds = BTreeMap::new();
+                                seconds.insert("build", t.elapsed().as_secs_f64());
+                                ItemReport {
+                                    input: item.label(),
+                                    output: item.output.clone(),
+                                    status: "built",
+                                    error: None,
+                                    spheres_per_level: r.links.iter().map(|l| l.spheres).collect(),
+                                    error_percent_per_level: vec![],
+                                    seconds,
+                                }
                             }
-                        }
-                        Err(e) => report_failed(item, &e),
-                    };
+                            Err(e) => report_failed(item, &e),
+                        };
                     emit(rep, &mut reports, i, on_event)?;
                 }
                 Ok(Loaded::Grid(g, world, surface)) => {
-                    let res = build(backend, &g, &opts.build, &mut |_| {}).and_then(|(mut tree, st)| {
-                        if let Some(s) = &surface {
-                            crate::mesh::bound::bound_tree(&mut tree, s)?;
-                        }
-                        Ok((tree, st))
-                    });
+                    let res =
+                        build(backend, &g, &opts.build, &mut |_| {}).and_then(|(mut tree, st)| {
+                            if let Some(s) = &surface {
+                                crate::mesh::bound::bound_tree(&mut tree, s)?;
+                            }
+                            Ok((tree, st))
+                        });
                     match res {
                         Ok((tree, st)) => {
                             let rep = report_built(item, &tree, &st, read_s);

@@ -501,7 +501,10 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             for (_, o) in &outputs {
                 check_output(o, &input.input, *force)?;
             }
-            let is_mesh = input.input.as_ref().is_some_and(|p| hdma::mesh::is_mesh_path(p));
+            let is_mesh = input
+                .input
+                .as_ref()
+                .is_some_and(|p| hdma::mesh::is_mesh_path(p));
             robot_cli::check_units(&outputs, is_mesh, input.mesh.voxel_size)?;
             let (grid, name, _, mesh_world, surface) = load_build(input)?;
             let opts = tree_args.options(*dag);
@@ -525,7 +528,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             let mut wrote = Vec::new();
             for (format, o) in &outputs {
                 let r = match (&sph, *format) {
-                    (Err(e), hdma::export::Format::Sph) => Err(anyhow::anyhow!("{}", error_line(e))),
+                    (Err(e), hdma::export::Format::Sph) => {
+                        Err(anyhow::anyhow!("{}", error_line(e)))
+                    }
                     (sph, _) => write_output(
                         &tree,
                         *format,

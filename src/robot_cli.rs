@@ -29,7 +29,12 @@ pub struct RobotArgs {
     #[arg(long, value_name = "N")]
     pub spheres: Option<usize>,
     /// Metres added to every radius in the URDF, YAML and MJCF outputs.
-    #[arg(long, default_value_t = 0.0, value_name = "M", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "M",
+        allow_negative_numbers = true
+    )]
     pub padding: f64,
     /// Where package://NAME/ points (repeatable), e.g. --package panda_description=/opt/ros/share/panda_description.
     #[arg(long, value_name = "NAME=DIR")]
@@ -43,7 +48,11 @@ pub struct RobotArgs {
 }
 
 /// Runs `hdma robot` on `backend`.
-pub fn robot_cmd<B: Backend>(backend: &mut B, a: &RobotArgs, common: &super::Common) -> Result<i32> {
+pub fn robot_cmd<B: Backend>(
+    backend: &mut B,
+    a: &RobotArgs,
+    common: &super::Common,
+) -> Result<i32> {
     let mut packages = Vec::new();
     for p in &a.package {
         let Some((n, d)) = p.split_once('=') else {
@@ -207,7 +216,12 @@ pub struct BatchArgs {
     #[arg(long, value_name = "K")]
     pub spheres_per_link: Option<usize>,
     /// Robots: metres added to every radius.
-    #[arg(long, default_value_t = 0.0, value_name = "M", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "M",
+        allow_negative_numbers = true
+    )]
     pub padding: f64,
     /// Robots: where package://NAME/ points (repeatable).
     #[arg(long, value_name = "NAME=DIR")]

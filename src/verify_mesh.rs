@@ -126,7 +126,13 @@ pub fn verify_mesh(tree: &SphereTree, mesh: &Mesh, max_depth: u32) -> MeshReport
             }
         }
     }
-    let off: [f64; 3] = lo.map(|v| if v.is_finite() { (v.floor() - 1.0).min(0.0) } else { 0.0 });
+    let off: [f64; 3] = lo.map(|v| {
+        if v.is_finite() {
+            (v.floor() - 1.0).min(0.0)
+        } else {
+            0.0
+        }
+    });
     let dims: [usize; 3] =
         std::array::from_fn(|a| ((hi[a] - off[a]).max(0.0).ceil() as usize + 2).max(1));
     let mut levels = Vec::new();
@@ -135,9 +141,8 @@ pub fn verify_mesh(tree: &SphereTree, mesh: &Mesh, max_depth: u32) -> MeshReport
             .spheres
             .iter()
             .map(|s| {
-                let c: P3 = std::array::from_fn(|a| {
-                    s.center.get(a).copied().unwrap_or(0.0) - off[a]
-                });
+                let c: P3 =
+                    std::array::from_fn(|a| s.center.get(a).copied().unwrap_or(0.0) - off[a]);
                 (c, if s.radius.is_finite() { s.radius } else { -1.0 })
             })
             .collect();

@@ -458,7 +458,11 @@ fn cli_build_formats() {
     let tree = hdma::verify::read_tree(&base).unwrap();
     // The .sph's deepest level (branch 8, 3 levels: at most 64 slots) is the finest level of
     // the tree with at most 64 spheres, in world units.
-    let l = tree.levels.iter().rposition(|l| l.spheres.len() <= 64).unwrap();
+    let l = tree
+        .levels
+        .iter()
+        .rposition(|l| l.spheres.len() <= 64)
+        .unwrap();
     let deepest = t.levels.last().unwrap();
     assert_eq!(deepest.len(), tree.levels[l].spheres.len());
     let c = &tree.levels[l].spheres[0].center;

@@ -32,7 +32,10 @@ fn meshes() -> Vec<PathBuf> {
         .unwrap_or_else(|| root.join("target/ci-venv/bin/python"));
     let data = py.is_file().then(|| {
         Command::new(&py)
-            .args(["-c", "import pybullet_data; print(pybullet_data.getDataPath())"])
+            .args([
+                "-c",
+                "import pybullet_data; print(pybullet_data.getDataPath())",
+            ])
             .output()
             .ok()
     });
@@ -80,8 +83,11 @@ impl Index {
         let n = std::array::from_fn(|a| ((hi[a] - lo[a]) / cell).ceil() as usize + 1);
         let mut lists = vec![Vec::new(); n[0] * n[1] * n[2]];
         for (i, (c, r)) in s.iter().enumerate() {
-            let a0: [usize; 3] = std::array::from_fn(|a| ((c[a] - r - lo[a]) / cell).floor().max(0.0) as usize);
-            let a1: [usize; 3] = std::array::from_fn(|a| (((c[a] + r - lo[a]) / cell).floor() as usize).min(n[a] - 1));
+            let a0: [usize; 3] =
+                std::array::from_fn(|a| ((c[a] - r - lo[a]) / cell).floor().max(0.0) as usize);
+            let a1: [usize; 3] = std::array::from_fn(|a| {
+                (((c[a] + r - lo[a]) / cell).floor() as usize).min(n[a] - 1)
+            });
             for z in a0[2]..=a1[2] {
                 for y in a0[1]..=a1[1] {
                     for x in a0[0]..=a1[0] {
@@ -90,7 +96,13 @@ impl Index {
                 }
             }
         }
-        Index { cell, lo, n, lists, s }
+        Index {
+            cell,
+            lo,
+            n,
+            lists,
+            s,
+        }
     }
     fn contains(&self, p: [f64; 3]) -> bool {
         let mut k = [0usize; 3];
@@ -101,10 +113,12 @@ impl Index {
             }
             k[a] = v as usize;
         }
-        self.lists[k[0] + self.n[0] * (k[1] + self.n[1] * k[2])].iter().any(|&i| {
-            let (c, r) = self.s[i];
-            ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt() <= r
-        })
+        self.lists[k[0] + self.n[0] * (k[1] + self.n[1] * k[2])]
+            .iter()
+            .any(|&i| {
+                let (c, r) = self.s[i];
+                ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt() <= r
+            })
     }
 }
 
@@ -120,19 +134,29 @@ fn level_index(tree: &SphereTree, l: usize) -> Index {
 
 fn samples(m: &Mesh, n: usize, seed: u64) -> Vec<[f64; 3]> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let tri: Vec<[[f64; 3]; 3]> = m.triangles.iter().map(|t| t.map(|i| m.vertices[i as usize])).collect();
+    let tri: Vec<[[f64; 3]; 3]> = m
+        .triangles
+        .iter()
+        .map(|t| t.map(|i| m.vertices[i as usize]))
+        .collect();
     let mut cum = Vec::new();
     let mut s = 0.0;
     for t in &tri {
         let a: [f64; 3] = std::array::from_fn(|k| t[1][k] - t[0][k]);
         let b: [f64; 3] = std::array::from_fn(|k| t[2][k] - t[0][k]);
-        let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        let c = [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ];
         s += (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
         cum.push(s);
     }
     (0..n)
         .map(|_| {
-            let k = cum.partition_point(|&c| c < rng.gen::<f64>() * s).min(tri.len() - 1);
+            let k = cum
+                .partition_point(|&c| c < rng.gen::<f64>() * s)
+                .min(tri.len() - 1);
             let t = tri[k];
             let (mut u, mut v) = (rng.gen::<f64>(), rng.gen::<f64>());
             if u + v > 1.0 {
@@ -166,7 +190,10 @@ fn union_volume(tree: &SphereTree, l: usize) -> f64 {
 }
 
 fn finest_with_at_most(tree: &SphereTree, k: usize) -> usize {
-    tree.levels.iter().rposition(|l| l.spheres.len() <= k).unwrap_or(0)
+    tree.levels
+        .iter()
+        .rposition(|l| l.spheres.len() <= k)
+        .unwrap_or(0)
 }
 
 #[test]
@@ -177,13 +204,24 @@ fn default_mesh_trees_bound_the_mesh() {
         let name = m.file_name().unwrap().to_string_lossy().to_string();
         let out = dir.path().join(format!("{mi}.json"));
         let co = dir.path().join(format!("{mi}-centre.json"));
-        let (ms, os, cs) = (m.to_str().unwrap(), out.to_str().unwrap(), co.to_str().unwrap());
+        let (ms, os, cs) = (
+            m.to_str().unwrap(),
+            out.to_str().unwrap(),
+            co.to_str().unwrap(),
+        );
         let r = hdma(&["build", "--backend", "cpu", ms, "--out", os]);
-        assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stderr));
+        assert!(
+            r.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
         // verify: G1–G3 on the bounded voxelization and the mesh proof on every level.
         let r = hdma(&["verify", "--backend", "cpu", os, ms]);
         let so = String::from_utf8_lossy(&r.stdout);
-        assert!(r.status.success() && so.contains("mesh bound: holds"), "{name}:\n{so}");
+        assert!(
+            r.status.success() && so.contains("mesh bound: holds"),
+            "{name}:\n{so}"
+        );
         // 10⁵ surface samples inside every level.
         let tree = hdma::verify::read_tree(&out).unwrap();
         let world = read_world(&out).unwrap();
@@ -192,14 +230,29 @@ fn default_mesh_trees_bound_the_mesh() {
         for l in 0..tree.levels.len() {
             let idx = level_index(&tree, l);
             let bad = pts.iter().filter(|p| !idx.contains(**p)).count();
-            assert_eq!(bad, 0, "{name}: level {l}: {bad} of 10⁵ surface samples outside");
+            assert_eq!(
+                bad, 0,
+                "{name}: level {l}: {bad} of 10⁵ surface samples outside"
+            );
         }
         // The old cover: built with --centre-only, verify reports it does not bound (thin
         // and open meshes) without failing, since it was not asked for.
-        let r = hdma(&["build", "--backend", "cpu", ms, "--out", cs, "--centre-only"]);
+        let r = hdma(&[
+            "build",
+            "--backend",
+            "cpu",
+            ms,
+            "--out",
+            cs,
+            "--centre-only",
+        ]);
         let centre = if r.status.success() {
             let r = hdma(&["verify", "--backend", "cpu", cs, ms, "--centre-only"]);
-            assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stdout));
+            assert!(
+                r.status.success(),
+                "{name}: {}",
+                String::from_utf8_lossy(&r.stdout)
+            );
             let t = hdma::verify::read_tree(&co).unwrap();
             let idx = level_index(&t, t.levels.len() - 1);
             let outside = pts.iter().filter(|p| !idx.contains(**p)).count();

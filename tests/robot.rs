@@ -43,7 +43,13 @@ fn yaml_spheres(text: &str) -> Vec<(String, Vec<([f64; 3], f64)>)> {
     let mut center = None;
     for line in text.lines() {
         if line.starts_with("  \"") && line.ends_with("\":") {
-            out.push((line.trim().trim_end_matches(':').trim_matches('"').to_string(), vec![]));
+            out.push((
+                line.trim()
+                    .trim_end_matches(':')
+                    .trim_matches('"')
+                    .to_string(),
+                vec![],
+            ));
         } else if let Some(c) = line.trim().strip_prefix("- \"center\": [") {
             let v: Vec<f64> = c
                 .trim_end_matches(']')
@@ -79,7 +85,11 @@ fn surface_samples(m: &hdma::mesh::Mesh, n: usize, seed: u64) -> Vec<[f64; 3]> {
     let area = |t: &[[f64; 3]; 3]| {
         let a = [t[1][0] - t[0][0], t[1][1] - t[0][1], t[1][2] - t[0][2]];
         let b = [t[2][0] - t[0][0], t[2][1] - t[0][1], t[2][2] - t[0][2]];
-        let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        let c = [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ];
         0.5 * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
     };
     let mut cum = Vec::with_capacity(tri.len());
@@ -118,8 +128,22 @@ fn arm_end_to_end_bounds_every_link() {
     assert!(stdout.contains("kept without collision: tool"), "{stdout}");
     // One progress line per link.
     let err = String::from_utf8_lossy(&r.stderr);
-    assert_eq!(err.lines().filter(|l| l.starts_with("hdma robot: [")).count(), 4, "{err}");
-    for f in ["arm.urdf", "arm.curobo.yml", "arm.mjcf.xml", "links/base.json", "links/upper.json", "links/fore.json", "links/carriage.json"] {
+    assert_eq!(
+        err.lines()
+            .filter(|l| l.starts_with("hdma robot: ["))
+            .count(),
+        4,
+        "{err}"
+    );
+    for f in [
+        "arm.urdf",
+        "arm.curobo.yml",
+        "arm.mjcf.xml",
+        "links/base.json",
+        "links/upper.json",
+        "links/fore.json",
+        "links/carriage.json",
+    ] {
         assert!(out.join(f).is_file(), "{f}");
     }
     assert!(!out.join("links/tool.json").exists());
@@ -174,10 +198,18 @@ fn arm_end_to_end_bounds_every_link() {
     for lm in link_meshes() {
         let (_, spheres) = yaml.iter().find(|(l, _)| *l == lm.link).unwrap();
         for v in &lm.mesh.vertices {
-            assert!(inside_some(*v, spheres), "{}: vertex {v:?} outside", lm.link);
+            assert!(
+                inside_some(*v, spheres),
+                "{}: vertex {v:?} outside",
+                lm.link
+            );
         }
         for p in surface_samples(&lm.mesh, 100_000, 7) {
-            assert!(inside_some(p, spheres), "{}: surface point {p:?} outside", lm.link);
+            assert!(
+                inside_some(p, spheres),
+                "{}: surface point {p:?} outside",
+                lm.link
+            );
         }
         let tp = out.join(format!("links/{}.json", lm.link));
         let tree = hdma::verify::read_tree(&tp).unwrap();
@@ -192,9 +224,15 @@ fn arm_end_to_end_bounds_every_link() {
     let r = robot(&arm(), &out, &["--force", "--spheres-per-link", "4"]);
     assert!(r.status.success());
     let yaml = yaml_spheres(&std::fs::read_to_string(out.join("arm.curobo.yml")).unwrap());
-    assert!(yaml.iter().all(|(_, s)| s.len() <= 4 && !s.is_empty()), "{yaml:?}");
+    assert!(
+        yaml.iter().all(|(_, s)| s.len() <= 4 && !s.is_empty()),
+        "{yaml:?}"
+    );
     // No temporary folder is left beside the output.
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(left.len(), 1, "{left:?}");
 }
 
@@ -206,13 +244,23 @@ fn budgets_and_padding() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let ya = yaml_spheres(&std::fs::read_to_string(a.join("arm.curobo.yml")).unwrap());
     let total: usize = ya.iter().map(|l| l.1.len()).sum();
-    assert!(total <= 40 && total >= 4, "{total}");
+    assert!((4..=40).contains(&total), "{total}");
     // The rule: shares by volume.
-    assert_eq!(hdma::robot::budgets(&[1.0, 3.0], None, Some(40)), vec![10, 30]);
-    assert_eq!(hdma::robot::budgets(&[1.0, 1000.0], None, Some(10)), vec![1, 9]);
+    assert_eq!(
+        hdma::robot::budgets(&[1.0, 3.0], None, Some(40)),
+        vec![10, 30]
+    );
+    assert_eq!(
+        hdma::robot::budgets(&[1.0, 1000.0], None, Some(10)),
+        vec![1, 9]
+    );
     // Padding adds to every radius, the link trees stay unpadded.
     let b = dir.path().join("b");
-    let r = robot(&arm(), &b, &["--spheres-per-link", "8", "--padding", "0.01"]);
+    let r = robot(
+        &arm(),
+        &b,
+        &["--spheres-per-link", "8", "--padding", "0.01"],
+    );
     assert!(r.status.success());
     let c = dir.path().join("c");
     let r = robot(&arm(), &c, &["--spheres-per-link", "8"]);
@@ -289,7 +337,11 @@ fn bad_robot_input_is_one_line_naming_link_and_path() {
         std::fs::create_dir_all(pkg.join("urdf")).unwrap();
         std::fs::create_dir_all(pkg.join("meshes")).unwrap();
         for f in ["link1.stl", "link2.obj", "link2_visual.obj"] {
-            std::fs::copy(src.parent().unwrap().join("../meshes").join(f), pkg.join("meshes").join(f)).unwrap();
+            std::fs::copy(
+                src.parent().unwrap().join("../meshes").join(f),
+                pkg.join("meshes").join(f),
+            )
+            .unwrap();
         }
         std::fs::write(pkg.join("meshes/bad.stl"), b"not an stl").unwrap();
         std::fs::write(pkg.join("meshes/link2.dae"), b"<COLLADA/>").unwrap();
@@ -301,10 +353,16 @@ fn bad_robot_input_is_one_line_naming_link_and_path() {
         assert_eq!(r.status.code(), Some(2), "{what}: {e}");
         let lines: Vec<&str> = e.lines().collect();
         assert_eq!(lines.len(), 1, "{what}: {e}");
-        assert!(lines[0].starts_with(&format!("hdma: error: {}: ", u.display())), "{what}: {e}");
+        assert!(
+            lines[0].starts_with(&format!("hdma: error: {}: ", u.display())),
+            "{what}: {e}"
+        );
         assert!(lines[0].contains(want), "{what}: {e}");
         assert!(!out.exists(), "{what}: an output folder was left");
-        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(left.len(), 1, "{what}: {left:?}");
     }
 }
@@ -313,12 +371,19 @@ fn bad_robot_input_is_one_line_naming_link_and_path() {
 fn primitives_contain_their_shapes_and_paths_resolve() {
     use hdma::robot::geometry::{cylinder, sphere};
     // Convex polyhedra whose faces are all at least the radius from the axis / centre.
-    for (m, r, axis_only) in [(sphere(0.3, [0.0; 3]), 0.3, false), (cylinder(0.2, 1.0), 0.2, true)] {
+    for (m, r, axis_only) in [
+        (sphere(0.3, [0.0; 3]), 0.3, false),
+        (cylinder(0.2, 1.0), 0.2, true),
+    ] {
         for t in &m.triangles {
             let [a, b, c] = t.map(|i| m.vertices[i as usize]);
             let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
             let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
             let d = (n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) / l;
             // Outward and far enough (cap faces of the cylinder are at ±length/2).
@@ -335,10 +400,16 @@ fn primitives_contain_their_shapes_and_paths_resolve() {
     }
     // package:// resolution: from the URDF's folder and its parents, and with --package.
     let u = arm();
-    let p = hdma::robot::resolve_mesh(&u, "package://arm_description/meshes/link1.stl", &[]).unwrap();
+    let p =
+        hdma::robot::resolve_mesh(&u, "package://arm_description/meshes/link1.stl", &[]).unwrap();
     assert!(p.ends_with("arm_description/meshes/link1.stl"));
     let base = u.parent().unwrap().parent().unwrap().to_path_buf();
-    let p = hdma::robot::resolve_mesh(&u, "package://other/meshes/link2.obj", &[("other".into(), base)]).unwrap();
+    let p = hdma::robot::resolve_mesh(
+        &u,
+        "package://other/meshes/link2.obj",
+        &[("other".into(), base)],
+    )
+    .unwrap();
     assert!(p.ends_with("meshes/link2.obj"));
     let e = hdma::robot::resolve_mesh(&u, "package://other/meshes/link2.obj", &[]).unwrap_err();
     assert!(e.contains("give --package other=DIR"), "{e}");
@@ -353,13 +424,19 @@ fn consumers_load_the_outputs() {
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target/ci-venv/bin/python"));
     if !py.is_file() {
-        println!("SKIP: consumer checks (PyBullet, yourdfpy, MuJoCo, PyYAML): no {} (.ci/run makes it)", py.display());
+        println!(
+            "SKIP: consumer checks (PyBullet, yourdfpy, MuJoCo, PyYAML): no {} (.ci/run makes it)",
+            py.display()
+        );
         return;
     }
     let dir = tempfile::tempdir().unwrap();
     let mut robots = vec![(arm(), "arm".to_string())];
     let data = Command::new(&py)
-        .args(["-c", "import pybullet_data; print(pybullet_data.getDataPath())"])
+        .args([
+            "-c",
+            "import pybullet_data; print(pybullet_data.getDataPath())",
+        ])
         .output()
         .unwrap();
     if data.status.success() {
@@ -370,7 +447,12 @@ fn consumers_load_the_outputs() {
     for (urdf, stem) in robots {
         let out = dir.path().join(&stem);
         let r = robot(&urdf, &out, &[]);
-        assert!(r.status.success(), "{}: {}", urdf.display(), String::from_utf8_lossy(&r.stderr));
+        assert!(
+            r.status.success(),
+            "{}: {}",
+            urdf.display(),
+            String::from_utf8_lossy(&r.stderr)
+        );
         let c = Command::new(&py)
             .arg(root.join("tests/robot_consumers.py"))
             .args([urdf.to_str().unwrap(), out.to_str().unwrap(), &stem])
@@ -378,7 +460,11 @@ fn consumers_load_the_outputs() {
             .unwrap();
         let so = String::from_utf8_lossy(&c.stdout);
         println!("{}:\n{so}", urdf.display());
-        assert!(c.status.success() && so.contains("consumers: ok"), "{so}\n{}", String::from_utf8_lossy(&c.stderr));
+        assert!(
+            c.status.success() && so.contains("consumers: ok"),
+            "{so}\n{}",
+            String::from_utf8_lossy(&c.stderr)
+        );
     }
     let _ = World::default();
 }

@@ -16,7 +16,9 @@ fn hdma(args: &[&str]) -> std::process::Output {
 }
 
 fn data(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(p)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(p)
 }
 
 fn al100() -> String {
@@ -35,7 +37,16 @@ fn sph_default_is_the_toolkits_shape_with_exact_levels() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = data("meshes/bunny.obj");
     let out = dir.path().join("b.json");
-    let r = hdma(&["build", "--backend", "cpu", mesh.to_str().unwrap(), "--out", out.to_str().unwrap(), "--format", "sph"]);
+    let r = hdma(&[
+        "build",
+        "--backend",
+        "cpu",
+        mesh.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--format",
+        "sph",
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let p = dir.path().join("b.sph");
     let text = std::fs::read_to_string(&p).unwrap();
@@ -47,28 +58,55 @@ fn sph_default_is_the_toolkits_shape_with_exact_levels() {
     // and the deepest holds the mesh (it is a bounded level of the tree).
     for l in 1..t.levels.len() {
         for (slot, n) in &t.levels[l] {
-            let (_, p) = t.levels[l - 1].iter().find(|(s, _)| *s == slot / 8).unwrap();
+            let (_, p) = t.levels[l - 1]
+                .iter()
+                .find(|(s, _)| *s == slot / 8)
+                .unwrap();
             assert!(dist(p.center, n.center) + n.radius <= p.radius + 1e-9);
         }
     }
     let m = hdma::mesh::read_mesh(&mesh).unwrap();
     for v in &m.vertices {
-        assert!(t.levels[2].iter().any(|(_, n)| dist(n.center, *v) <= n.radius), "{v:?}");
+        assert!(
+            t.levels[2]
+                .iter()
+                .any(|(_, n)| dist(n.center, *v) <= n.radius),
+            "{v:?}"
+        );
     }
     // --sph-levels N gives N levels, --branch B the branch, on a real volume that the old
     // default could not write.
     for (n, b) in [(1usize, 8usize), (2, 8), (4, 8), (3, 4), (5, 3)] {
         let o = dir.path().join(format!("a{n}{b}.json"));
         let r = hdma(&[
-            "build", "--backend", "cpu", &al100(), "--out", o.to_str().unwrap(), "--format", "sph",
-            "--format", "json", "--sph-levels", &n.to_string(), "--branch", &b.to_string(),
+            "build",
+            "--backend",
+            "cpu",
+            &al100(),
+            "--out",
+            o.to_str().unwrap(),
+            "--format",
+            "sph",
+            "--format",
+            "json",
+            "--sph-levels",
+            &n.to_string(),
+            "--branch",
+            &b.to_string(),
         ]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let t = read_sph(&o.with_extension("sph")).unwrap();
         assert_eq!((t.levels.len(), t.branch), (n, b));
         let tree = hdma::verify::read_tree(&o).unwrap();
         let cap = (b as u64).pow(n as u32 - 1) as usize;
-        let want = tree.levels.iter().rev().find(|l| l.spheres.len() <= cap).unwrap().spheres.len();
+        let want = tree
+            .levels
+            .iter()
+            .rev()
+            .find(|l| l.spheres.len() <= cap)
+            .unwrap()
+            .spheres
+            .len();
         assert_eq!(t.levels[n - 1].len(), want);
     }
 }
@@ -80,8 +118,23 @@ fn one_format_failing_costs_no_other_and_units_are_stated() {
     let os = o.to_str().unwrap();
     // --max-spheres 0 fails flat and urdf; json, sph and obj are still written; exit 2.
     let r = hdma(&[
-        "build", "--backend", "cpu", "--shape", "balls:40", "--out", os, "--format", "json",
-        "--format", "sph", "--format", "flat", "--format", "obj", "--max-spheres", "0",
+        "build",
+        "--backend",
+        "cpu",
+        "--shape",
+        "balls:40",
+        "--out",
+        os,
+        "--format",
+        "json",
+        "--format",
+        "sph",
+        "--format",
+        "flat",
+        "--format",
+        "obj",
+        "--max-spheres",
+        "0",
     ]);
     assert_eq!(r.status.code(), Some(2));
     let e = String::from_utf8_lossy(&r.stderr);
@@ -90,15 +143,43 @@ fn one_format_failing_costs_no_other_and_units_are_stated() {
     assert!(!dir.path().join("t.flat.json").exists() && !dir.path().join("t.obj").exists());
     // A URDF of a volume needs metres: refused before the build, nothing written.
     let u = dir.path().join("u.json");
-    let r = hdma(&["build", "--backend", "cpu", &al100(), "--out", u.to_str().unwrap(), "--format", "urdf"]);
+    let r = hdma(&[
+        "build",
+        "--backend",
+        "cpu",
+        &al100(),
+        "--out",
+        u.to_str().unwrap(),
+        "--format",
+        "urdf",
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let e = String::from_utf8_lossy(&r.stderr);
-    assert!(e.contains("u.urdf: URDF is in metres and a volume's voxels have no unit: give --voxel-size"), "{e}");
+    assert!(
+        e.contains(
+            "u.urdf: URDF is in metres and a volume's voxels have no unit: give --voxel-size"
+        ),
+        "{e}"
+    );
     assert!(!dir.path().join("u.urdf").exists());
     // With --voxel-size (Al.100 at 1 mm is 10 cm), names and an inertial.
     let r = hdma(&[
-        "build", "--backend", "cpu", &al100(), "--out", u.to_str().unwrap(), "--format", "urdf",
-        "--voxel-size", "0.001", "--max-spheres", "40", "--robot-name", "al", "--link-name", "body",
+        "build",
+        "--backend",
+        "cpu",
+        &al100(),
+        "--out",
+        u.to_str().unwrap(),
+        "--format",
+        "urdf",
+        "--voxel-size",
+        "0.001",
+        "--max-spheres",
+        "40",
+        "--robot-name",
+        "al",
+        "--link-name",
+        "body",
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let robot = urdf_rs::read_file(dir.path().join("u.urdf")).unwrap();
@@ -108,14 +189,27 @@ fn one_format_failing_costs_no_other_and_units_are_stated() {
     let n = robot.links[0].collision.len();
     assert!(n > 0 && n <= 40);
     for c in &robot.links[0].collision {
-        assert!(c.origin.xyz.0.iter().all(|v| (0.0..0.101).contains(v)), "{:?}", c.origin.xyz);
+        assert!(
+            c.origin.xyz.0.iter().all(|v| (0.0..0.101).contains(v)),
+            "{:?}",
+            c.origin.xyz
+        );
     }
     // --origin on a mesh shifts it: same spheres, moved by the offset.
     let mesh = data("meshes/duck_vhacd.obj");
     let a = dir.path().join("a.json");
     let b = dir.path().join("b.json");
     for (p, extra) in [(&a, None), (&b, Some("1,-2,3"))] {
-        let mut args = vec!["build", "--backend", "cpu", mesh.to_str().unwrap(), "--out", p.to_str().unwrap(), "--format", "flat"];
+        let mut args = vec![
+            "build",
+            "--backend",
+            "cpu",
+            mesh.to_str().unwrap(),
+            "--out",
+            p.to_str().unwrap(),
+            "--format",
+            "flat",
+        ];
         if let Some(x) = extra {
             args.extend(["--origin", x]);
         }
@@ -141,15 +235,19 @@ fn obj_objects(text: &str) -> Vec<(Vec<[f64; 3]>, Vec<[usize; 3]>)> {
         match t.first() {
             Some(&"o") => out.push((vec![], vec![])),
             Some(&"v") => {
-                let v = [t[1].parse().unwrap(), t[2].parse().unwrap(), t[3].parse().unwrap()];
+                let v = [
+                    t[1].parse().unwrap(),
+                    t[2].parse().unwrap(),
+                    t[3].parse().unwrap(),
+                ];
                 all.push(v);
                 out.last_mut().unwrap().0.push(v);
             }
-            Some(&"f") => out
-                .last_mut()
-                .unwrap()
-                .1
-                .push([t[1].parse().unwrap(), t[2].parse().unwrap(), t[3].parse().unwrap()]),
+            Some(&"f") => out.last_mut().unwrap().1.push([
+                t[1].parse().unwrap(),
+                t[2].parse().unwrap(),
+                t[3].parse().unwrap(),
+            ]),
             _ => {}
         }
     }
@@ -172,8 +270,19 @@ fn obj_polyhedra_contain_their_spheres_and_stay_small() {
     let o = dir.path().join("al.json");
     for d in [0usize, 1, 2] {
         let r = hdma(&[
-            "build", "--backend", "cpu", &al100(), "--out", o.to_str().unwrap(), "--force",
-            "--format", "obj", "--format", "flat", "--obj-detail", &d.to_string(),
+            "build",
+            "--backend",
+            "cpu",
+            &al100(),
+            "--out",
+            o.to_str().unwrap(),
+            "--force",
+            "--format",
+            "obj",
+            "--format",
+            "flat",
+            "--obj-detail",
+            &d.to_string(),
         ]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let text = std::fs::read_to_string(dir.path().join("al.obj")).unwrap();
@@ -188,10 +297,21 @@ fn obj_polyhedra_contain_their_spheres_and_stay_small() {
                 let [a, b, c] = t.map(|i| v[i]);
                 let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
                 let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-                let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+                let n = [
+                    e1[1] * e2[2] - e1[2] * e2[1],
+                    e1[2] * e2[0] - e1[0] * e2[2],
+                    e1[0] * e2[1] - e1[1] * e2[0],
+                ];
                 let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                let dd = (n[0] * (a[0] - s.origin[0]) + n[1] * (a[1] - s.origin[1]) + n[2] * (a[2] - s.origin[2])) / l;
-                assert!(dd >= s.radius, "detail {d}: a face at {dd} < radius {}", s.radius);
+                let dd = (n[0] * (a[0] - s.origin[0])
+                    + n[1] * (a[1] - s.origin[1])
+                    + n[2] * (a[2] - s.origin[2]))
+                    / l;
+                assert!(
+                    dd >= s.radius,
+                    "detail {d}: a face at {dd} < radius {}",
+                    s.radius
+                );
             }
         }
         let mb = text.len() as f64 / 1e6;
@@ -201,7 +321,10 @@ fn obj_polyhedra_contain_their_spheres_and_stay_small() {
         }
     }
     // The library's UV-sphere writer contains its spheres too.
-    let s = vec![hdma::export::WorldSphere { center: [1.0, 2.0, 3.0], radius: 0.5 }];
+    let s = vec![hdma::export::WorldSphere {
+        center: [1.0, 2.0, 3.0],
+        radius: 0.5,
+    }];
     let mut buf = Vec::new();
     hdma::export::obj::write_obj(&mut buf, Path::new("x.obj"), &s).unwrap();
     let objs = obj_objects(&String::from_utf8(buf).unwrap());
@@ -209,7 +332,11 @@ fn obj_polyhedra_contain_their_spheres_and_stay_small() {
         let [a, b, c] = t.map(|i| objs[0].0[i]);
         let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let n = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
         let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         let dd = (n[0] * (a[0] - 1.0) + n[1] * (a[1] - 2.0) + n[2] * (a[2] - 3.0)) / l;
         assert!(dd >= 0.5, "{dd}");
@@ -228,14 +355,34 @@ fn batch_takes_meshes_and_robots_with_build_options() {
     let out = dir.path().join("trees");
     let duck = data("meshes/duck_vhacd.obj");
     let args = [
-        "batch", "--backend", "cpu", meshes.to_str().unwrap(), arm.to_str().unwrap(),
-        duck.to_str().unwrap(), "--out-dir", out.to_str().unwrap(),
-        "--resolution", "24", "--format", "sph", "--format", "urdf", "--format", "obj",
-        "--max-spheres", "30", "--spheres-per-link", "5",
+        "batch",
+        "--backend",
+        "cpu",
+        meshes.to_str().unwrap(),
+        arm.to_str().unwrap(),
+        duck.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+        "--resolution",
+        "24",
+        "--format",
+        "sph",
+        "--format",
+        "urdf",
+        "--format",
+        "obj",
+        "--max-spheres",
+        "30",
+        "--spheres-per-link",
+        "5",
     ];
     let r = hdma(&args);
     let so = String::from_utf8_lossy(&r.stdout);
-    assert!(r.status.success(), "{so}{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        r.status.success(),
+        "{so}{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
     assert!(so.starts_with("4 items: 4 built"), "{so}");
     for f in ["bunny", "cloth_z_up", "duck_vhacd"] {
         let t = hdma::verify::read_tree(&out.join(format!("{f}.json"))).unwrap();
@@ -249,23 +396,44 @@ fn batch_takes_meshes_and_robots_with_build_options() {
         let u = urdf_rs::read_file(out.join(format!("{f}.urdf"))).unwrap();
         assert!(u.links[0].collision.len() <= 30);
         // Bounded by default, as `build`.
-        let m = hdma::mesh::read_mesh(&if f == "duck_vhacd" { data("meshes/duck_vhacd.obj") } else { meshes.join(format!("{f}.obj")) }).unwrap();
+        let m = hdma::mesh::read_mesh(&if f == "duck_vhacd" {
+            data("meshes/duck_vhacd.obj")
+        } else {
+            meshes.join(format!("{f}.obj"))
+        })
+        .unwrap();
         let rep = hdma::verify_mesh::verify_mesh(&t, &hdma::mesh::bound::to_voxel_space(&m, &w), 8);
         assert!(rep.bounded(), "{f}");
     }
     let y = std::fs::read_to_string(out.join("arm/arm.curobo.yml")).unwrap();
-    assert_eq!(y.matches("\"radius\"").count() <= 20, true);
+    assert!(y.matches("\"radius\"").count() <= 20);
     // A rerun skips everything; a folder with no input is an error, not "0 items".
     let r = hdma(&args);
     assert!(String::from_utf8_lossy(&r.stdout).starts_with("4 items: 0 built, 4 skipped"));
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
-    let r = hdma(&["batch", "--backend", "cpu", empty.to_str().unwrap(), "--out-dir", out.to_str().unwrap()]);
+    let r = hdma(&[
+        "batch",
+        "--backend",
+        "cpu",
+        empty.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("no inputs found"));
     // A URDF of volumes needs --voxel-size: those items fail, the others are built.
     let out2 = dir.path().join("t2");
-    let r = hdma(&["batch", "--backend", "cpu", "shape:ball:16", "--out-dir", out2.to_str().unwrap(), "--format", "urdf"]);
+    let r = hdma(&[
+        "batch",
+        "--backend",
+        "cpu",
+        "shape:ball:16",
+        "--out-dir",
+        out2.to_str().unwrap(),
+        "--format",
+        "urdf",
+    ]);
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stdout).contains("give --voxel-size"));
 }

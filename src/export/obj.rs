@@ -110,7 +110,8 @@ pub fn write_obj(w: &mut dyn Write, path: &Path, spheres: &[WorldSphere]) -> Res
         let [cx, cy, cz] = sp.center;
         let r = sp.radius * grow;
         s.push_str(&format!("o sphere_{i}\n"));
-        let v3 = |x: f64, y: f64, z: f64| format!("v {} {} {}\n", fmt(x, dd), fmt(y, dd), fmt(z, dd));
+        let v3 =
+            |x: f64, y: f64, z: f64| format!("v {} {} {}\n", fmt(x, dd), fmt(y, dd), fmt(z, dd));
         s.push_str(&v3(cx, cy, cz + r));
         for a in 1..STACKS {
             let th = std::f64::consts::PI * a as f64 / STACKS as f64;

@@ -616,7 +616,11 @@ fn fixed_node(
         let axis = (0..3)
             .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
             .unwrap_or(0);
-        items.sort_by(|&a, &b| leaves[a].0[axis].total_cmp(&leaves[b].0[axis]).then(a.cmp(&b)));
+        items.sort_by(|&a, &b| {
+            leaves[a].0[axis]
+                .total_cmp(&leaves[b].0[axis])
+                .then(a.cmp(&b))
+        });
         let mut kids = Vec::with_capacity(g);
         for j in 0..g {
             let chunk = items[j * n / g..(j + 1) * n / g].to_vec();

@@ -38,9 +38,7 @@ pub fn write_urdf_named(
         std::array::from_fn(|a| spheres.iter().map(|sp| sp.center[a]).sum::<f64>() / n);
     let big = spheres
         .iter()
-        .map(|sp| {
-            ((0..3).map(|a| (sp.center[a] - c[a]).powi(2)).sum::<f64>()).sqrt() + sp.radius
-        })
+        .map(|sp| ((0..3).map(|a| (sp.center[a] - c[a]).powi(2)).sum::<f64>()).sqrt() + sp.radius)
         .fold(0.0, f64::max);
     let i = (0.4 * big * big).max(1e-12);
     s.push_str(&format!(

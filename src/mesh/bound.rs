@@ -280,7 +280,7 @@ pub fn bound_tree(tree: &mut SphereTree, surface: &Surface) -> Result<BoundStats
                         continue;
                     }
                     let g = need - r;
-                    if best.map_or(true, |b| g < b.2) {
+                    if best.is_none_or(|b| g < b.2) {
                         best = Some((s, need, g));
                     }
                 }

@@ -101,4 +101,3 @@ pub fn circumscribed_sphere(radius: f64, c: [f64; 3], subdivisions: usize) -> Me
         triangles: f,
     }
 }
-

@@ -125,7 +125,13 @@ pub fn resolve_mesh(
 ) -> std::result::Result<PathBuf, String> {
     let base = urdf_path
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .unwrap_or(Path::new("."));
     if let Some(rest) = filename.strip_prefix("package://") {
         let (pkg, tail) = rest.split_once('/').unwrap_or((rest, ""));
@@ -134,7 +140,11 @@ pub fn resolve_mesh(
             return if p.is_file() {
                 Ok(p)
             } else {
-                Err(format!("{}: no such file (from --package {pkg}={})", p.display(), dir.display()))
+                Err(format!(
+                    "{}: no such file (from --package {pkg}={})",
+                    p.display(),
+                    dir.display()
+                ))
             };
         }
         let abs = std::fs::canonicalize(base).unwrap_or_else(|_| base.to_path_buf());
@@ -143,7 +153,7 @@ pub fn resolve_mesh(
             if p.is_file() {
                 return Ok(p);
             }
-            if d.file_name().map_or(false, |n| n == pkg) {
+            if d.file_name().is_some_and(|n| n == pkg) {
                 let p = d.join(tail);
                 if p.is_file() {
                     return Ok(p);
@@ -198,7 +208,10 @@ fn positive(v: f64) -> bool {
 
 /// Reads the URDF and every link's collision geometry, merged per link in the link frame
 /// (links without collision elements are left out).
-pub fn load_links(urdf_path: &Path, packages: &[(String, PathBuf)]) -> Result<(Urdf, Vec<LinkMesh>)> {
+pub fn load_links(
+    urdf_path: &Path,
+    packages: &[(String, PathBuf)],
+) -> Result<(Urdf, Vec<LinkMesh>)> {
     let bytes = std::fs::read(urdf_path).map_err(|e| Error::io(urdf_path, e))?;
     let text = String::from_utf8(bytes).map_err(|_| err(urdf_path, "not UTF-8 text"))?;
     let urdf = urdf::parse(text).map_err(|m| err(urdf_path, m))?;
@@ -213,7 +226,10 @@ pub fn load_links(urdf_path: &Path, packages: &[(String, PathBuf)]) -> Result<(U
             let part = match &c.geometry {
                 Geometry::Box(s) => {
                     if !s.iter().all(|&v| positive(v)) {
-                        return Err(at(format!("box size {} {} {}: degenerate (every side must be > 0)", s[0], s[1], s[2])));
+                        return Err(at(format!(
+                            "box size {} {} {}: degenerate (every side must be > 0)",
+                            s[0], s[1], s[2]
+                        )));
                     }
                     geometry::place(&geometry::cuboid(*s), [1.0; 3], &c.origin)
                 }
@@ -225,7 +241,9 @@ pub fn load_links(urdf_path: &Path, packages: &[(String, PathBuf)]) -> Result<(U
                 }
                 Geometry::Capsule { radius, length } => {
                     if !positive(*radius) || !(length.is_finite() && *length >= 0.0) {
-                        return Err(at(format!("capsule radius {radius} length {length}: degenerate")));
+                        return Err(at(format!(
+                            "capsule radius {radius} length {length}: degenerate"
+                        )));
                     }
                     geometry::place(&geometry::capsule(*radius, *length), [1.0; 3], &c.origin)
                 }
@@ -244,7 +262,8 @@ pub fn load_links(urdf_path: &Path, packages: &[(String, PathBuf)]) -> Result<(U
                     }
                     let path = resolve_mesh(urdf_path, filename, packages)
                         .map_err(|m| at(format!("mesh '{filename}': {m}")))?;
-                    let m = crate::mesh::read_mesh(&path).map_err(|e| at(format!("mesh '{filename}': {e}")))?;
+                    let m = crate::mesh::read_mesh(&path)
+                        .map_err(|e| at(format!("mesh '{filename}': {e}")))?;
                     geometry::place(&m, *scale, &c.origin)
                 }
             };
@@ -290,15 +309,27 @@ pub fn check_out_dir(dir: &Path, force: bool) -> Result<()> {
             .next()
             .is_some();
         if nonempty {
-            return Err(err(dir, "exists and is not empty (use --force to replace it)"));
+            return Err(err(
+                dir,
+                "exists and is not empty (use --force to replace it)",
+            ));
         }
     }
     let parent = dir
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .unwrap_or(Path::new("."));
     if !parent.is_dir() {
-        return Err(err(dir, format!("the folder {} does not exist", parent.display())));
+        return Err(err(
+            dir,
+            format!("the folder {} does not exist", parent.display()),
+        ));
     }
     Ok(())
 }
@@ -315,10 +346,15 @@ pub fn spherize_robot<B: Backend>(
     let start = Instant::now();
     check_out_dir(out_dir, opts.force)?;
     if !(opts.padding.is_finite() && opts.padding >= 0.0) {
-        return Err(Error::Invalid(format!("--padding {}: expected a number ≥ 0 (metres)", opts.padding)));
+        return Err(Error::Invalid(format!(
+            "--padding {}: expected a number ≥ 0 (metres)",
+            opts.padding
+        )));
     }
     if opts.spheres_per_link == Some(0) || opts.spheres == Some(0) {
-        return Err(Error::Invalid("a sphere budget of 0: expected at least 1".into()));
+        return Err(Error::Invalid(
+            "a sphere budget of 0: expected at least 1".into(),
+        ));
     }
     let (urdf, meshes) = load_links(urdf_path, &opts.packages)?;
     let vox = VoxelizeOptions {
@@ -341,7 +377,8 @@ pub fn spherize_robot<B: Backend>(
             }
             grids.push((v, None));
         } else {
-            let (v, s) = crate::mesh::bound::voxelize_bounded(&lm.mesh, &vox, &mut warn).map_err(at)?;
+            let (v, s) =
+                crate::mesh::bound::voxelize_bounded(&lm.mesh, &vox, &mut warn).map_err(at)?;
             grids.push((v, Some(s)));
         }
     }
@@ -407,7 +444,13 @@ pub fn spherize_robot<B: Backend>(
     let stem = sanitize_name(&stem);
     let parent = out_dir
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .unwrap_or(Path::new("."));
     let dname = out_dir
         .file_name()
@@ -442,7 +485,10 @@ pub fn spherize_robot<B: Backend>(
             &format!("{stem}.curobo.yml"),
             writers::curobo_yaml(&urdf.name, &link_spheres, opts.padding).as_bytes(),
         )?;
-        put(&format!("{stem}.mjcf.xml"), writers::mjcf(&urdf, &link_spheres).as_bytes())?;
+        put(
+            &format!("{stem}.mjcf.xml"),
+            writers::mjcf(&urdf, &link_spheres).as_bytes(),
+        )?;
         let mut used: Vec<String> = Vec::new();
         for (tree, (lm, (v, _))) in trees.iter().zip(meshes.iter().zip(&grids)) {
             let mut name = sanitize_name(&lm.link);

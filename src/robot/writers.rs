@@ -55,7 +55,11 @@ pub fn spherized_urdf(
                 end = line_end;
             }
             let indent = &text[line_start..c.range.start];
-            let indent = if indent.trim().is_empty() { indent } else { "    " };
+            let indent = if indent.trim().is_empty() {
+                indent
+            } else {
+                "    "
+            };
             let rep = if k == 0 {
                 let mut s = String::new();
                 for (i, sp) in ls.spheres.iter().enumerate() {
@@ -160,7 +164,10 @@ pub fn mjcf(urdf: &Urdf, spheres: &[LinkSpheres]) -> String {
         let place = joint
             .map(|j| format!(" {}", pos_quat(&urdf.joints[j].origin)))
             .unwrap_or_default();
-        s.push_str(&format!("{ind}<body name=\"{}\"{place}>\n", xml_escape(link)));
+        s.push_str(&format!(
+            "{ind}<body name=\"{}\"{place}>\n",
+            xml_escape(link)
+        ));
         let mut moving = false;
         if let Some(j) = joint {
             let jt = &urdf.joints[j];
@@ -221,7 +228,7 @@ pub fn mjcf(urdf: &Urdf, spheres: &[LinkSpheres]) -> String {
                     i.mass
                 ));
             }
-            _ if moving && sp.map_or(true, |x| x.spheres.is_empty()) => {
+            _ if moving && sp.is_none_or(|x| x.spheres.is_empty()) => {
                 s.push_str(&format!(
                     "{ind}  <inertial pos=\"0 0 0\" mass=\"0.001\" diaginertia=\"1e-6 1e-6 1e-6\"/>\n"
                 ));
