@@ -180,7 +180,12 @@ enum Command {
         /// Inputs read ahead of the device.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
+        #[command(flatten)]
+        extra: robot_cli::BatchArgs,
     },
+    /// Spherize every link of a URDF and write the spherized URDF, cuRobo YAML, MJCF and
+    /// per-link trees into a folder (see the README's "Robots").
+    Robot(RobotArgs),
     /// Write the SPIR-V of every kernel (naga's output, one storage binding per buffer).
     Shaders {
         /// Folder for FILE.ENTRY.spv.
@@ -518,7 +523,12 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             for (_, o) in &outputs {
                 check_output(o, &input.input, *force)?;
             }
-            let (grid, name, _, mesh_world) = load_build(input)?;
+            let is_mesh = input
+                .input
+                .as_ref()
+                .is_some_and(|p| hdma::mesh::is_mesh_path(p));
+            robot_cli::check_units(&outputs, is_mesh, input.mesh.voxel_size)?;
+            let (grid, name, _, mesh_world, surface) = load_build(input)?;
             let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
@@ -528,18 +538,44 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     eprintln!("hdma: {s}");
                 }
             };
-            let (tree, stats) =
+            let (mut tree, stats) =
                 build(backend, &grid, &opts, &mut progress).context(name.clone())?;
+            if let Some(s) = &surface {
+                hdma::mesh::bound::bound_tree(&mut tree, s).context(name.clone())?;
+            }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
-            let sph = prepare_sph(&tree, &outputs, export, &world)?;
+            // One format's failure costs no other: each is written or reported on its own.
+            let sph = prepare_sph(&tree, &outputs, export, &world);
+            let mut failed = Vec::new();
+            let mut wrote = Vec::new();
             for (format, o) in &outputs {
-                write_output(&tree, *format, o, *force, &world, sph.as_ref())?;
+                let r = match (&sph, *format) {
+                    (Err(e), hdma::export::Format::Sph) => {
+                        Err(anyhow::anyhow!("{}", error_line(e)))
+                    }
+                    (sph, _) => write_output(
+                        &tree,
+                        *format,
+                        o,
+                        *force,
+                        export,
+                        &world,
+                        sph.as_ref().ok().and_then(|t| t.as_ref()),
+                    ),
+                };
+                match r {
+                    Ok(()) => wrote.push(o),
+                    Err(e) => failed.push(e),
+                }
             }
             print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
-            for (_, o) in &outputs {
+            for o in wrote {
                 println!("wrote {}", o.display());
             }
-            Ok(0)
+            for e in &failed {
+                eprintln!("hdma: error: {}", error_line(e));
+            }
+            Ok(if failed.is_empty() { 0 } else { 2 })
         }
         Command::Batch {
             inputs,
@@ -549,6 +585,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             shard,
             force,
             jobs,
+            extra,
         } => {
             let mut items = hdma::batch::collect_items(inputs)?;
             let mut summary = "summary.jsonl".to_string();
@@ -561,10 +598,14 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 out_dir: out_dir.clone(),
                 build: tree_args.options(false),
                 threshold: *threshold,
-                read: ReadOptions::default(),
+                read: ReadOptions {
+                    raw_dims: extra.raw_dims.clone(),
+                    raw_bytes: extra.raw_bytes,
+                },
                 force: *force,
                 prefetch: *jobs,
                 summary,
+                extra: extra.extras(tree_args.max_spheres)?,
             };
             let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let start = Instant::now();
@@ -623,6 +664,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             }
             Ok(if failed.is_empty() { 0 } else { 1 })
         }
+        Command::Robot(args) => robot_cmd(backend, args, common),
         Command::Verify { .. }
         | Command::Bench { .. }
         | Command::Shaders { .. }
@@ -744,7 +786,11 @@ fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
         Some(b) => println!("G3 exact leaves: {}", yn(b)),
         None => println!("G3 exact leaves: not required (a --max-spheres cut)"),
     }
-    Ok(if rep.ok() { 0 } else { 1 })
+    let mut ok = rep.ok();
+    if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
+        ok &= robot_cli::verify_mesh_cmd(tree_path, &tree, path, input.mesh.centre_only)?;
+    }
+    Ok(if ok { 0 } else { 1 })
 }
 
 fn bench_cmd(command: &Command, choice: BackendChoice) -> Result<i32> {
@@ -834,14 +880,30 @@ struct ExportArgs {
     /// the others swap their ending in (tree.sph, tree.flat.json, tree.urdf, tree.obj).
     #[arg(long = "format", value_name = "FORMAT")]
     formats: Vec<hdma::export::Format>,
-    /// For sph: the branching factor B; nodes with more children get intermediate nodes
-    /// (default: the largest child count, lowered until the file has at most 10M lines).
+    /// For sph: the branching factor B (default 8, the spheretree toolkit's; with
+    /// --sph-regroup: the largest child count, lowered until the file has at most 10M lines).
     #[arg(long, value_name = "B")]
     sph_branch: Option<usize>,
-    /// For sph: keep only the coarsest N levels of the tree.
+    /// For sph: the file's levels (default 3, the toolkit's depth; with --sph-regroup: keep
+    /// only the coarsest N levels of the tree).
     #[arg(long, value_name = "N")]
     sph_levels: Option<usize>,
-    /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel.
+    /// For sph: write the tree's own levels regrouped to branch B (intermediate levels
+    /// where nodes have more children) instead of a complete B-ary tree of N levels.
+    #[arg(long)]
+    sph_regroup: bool,
+    /// For obj: subdivisions of the icosahedron drawn for each sphere (0: 20 faces, 1: 80,
+    /// 2: 320, 3: 1280); each polyhedron contains its sphere.
+    #[arg(long, value_name = "D", default_value_t = hdma::export::obj::DEFAULT_DETAIL)]
+    obj_detail: usize,
+    /// For urdf: the robot's name (default: the output's file name).
+    #[arg(long, value_name = "NAME")]
+    robot_name: Option<String>,
+    /// For urdf: the link's name (default: the robot's name).
+    #[arg(long, value_name = "NAME")]
+    link_name: Option<String>,
+    /// Exports: world position of voxel (0,0,0), world = origin + voxel_size · voxel; for a
+    /// mesh, a shift added to the mesh's own coordinates.
     #[arg(
         long,
         value_delimiter = ',',
@@ -880,7 +942,12 @@ impl ExportArgs {
             let [x, y, z] = o.as_slice() else {
                 bail!("--origin: expected X,Y,Z");
             };
-            w.origin = [*x, *y, *z];
+            // A volume's voxel (0,0,0) goes to X,Y,Z; a mesh keeps its own coordinates,
+            // shifted by X,Y,Z.
+            w.origin = match default {
+                Some(d) => [d.origin[0] + x, d.origin[1] + y, d.origin[2] + z],
+                None => [*x, *y, *z],
+            };
         }
         if let (None, Some(s)) = (default, voxel_size) {
             w.voxel_size = s;
@@ -901,11 +968,21 @@ fn prepare_sph(
     let Some((_, path)) = outputs.iter().find(|(f, _)| *f == Format::Sph) else {
         return Ok(None);
     };
-    let opts = sph::SphOptions {
-        branch: export.sph_branch,
-        levels: export.sph_levels,
-    };
-    let t = sph::to_sph(tree, world, &opts).context(path.display().to_string())?;
+    let t = if export.sph_regroup {
+        let opts = sph::SphOptions {
+            branch: export.sph_branch,
+            levels: export.sph_levels,
+        };
+        sph::to_sph(tree, world, &opts)
+    } else {
+        sph::to_sph_fixed(
+            tree,
+            world,
+            export.sph_branch.unwrap_or(sph::DEFAULT_BRANCH),
+            export.sph_levels.unwrap_or(sph::DEFAULT_LEVELS),
+        )
+    }
+    .context(path.display().to_string())?;
     Ok(Some(t))
 }
 
@@ -915,6 +992,7 @@ fn write_output(
     format: hdma::export::Format,
     path: &Path,
     force: bool,
+    export: &ExportArgs,
     world: &hdma::export::World,
     sph: Option<&hdma::export::sph::SphTree>,
 ) -> Result<()> {
@@ -943,8 +1021,12 @@ fn write_output(
             let spheres = export::level_spheres(tree, level, world)?;
             write_atomic(path, force, |w| match format {
                 Format::Flat => export::flat::write_flat(w, path, &spheres),
-                Format::Urdf => export::urdf::write_urdf(w, path, &name, &spheres),
-                _ => export::obj::write_obj(w, path, &spheres),
+                Format::Urdf => {
+                    let robot = export.robot_name.as_deref().unwrap_or(&name);
+                    let link = export.link_name.as_deref().unwrap_or(robot);
+                    export::urdf::write_urdf_named(w, path, robot, link, &spheres)
+                }
+                _ => export::obj::write_obj_detail(w, path, &spheres, export.obj_detail),
             })?;
         }
     }
@@ -961,9 +1043,14 @@ struct MeshArgs {
     /// for volumes the scale of the exports (world = origin + voxel_size · voxel).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     voxel_size: Option<f64>,
-    /// Meshes: also take every voxel whose cube touches a triangle.
+    /// Meshes: also take every voxel whose cube touches a triangle (implied unless
+    /// --centre-only).
     #[arg(long)]
     conservative: bool,
+    /// Meshes: cover only the voxel centres inside the mesh (the old default) instead of
+    /// bounding every point of every triangle.
+    #[arg(long)]
+    centre_only: bool,
 }
 
 impl Default for MeshArgs {
@@ -972,6 +1059,7 @@ impl Default for MeshArgs {
             resolution: 64,
             voxel_size: None,
             conservative: false,
+            centre_only: false,
         }
     }
 }
@@ -985,25 +1073,54 @@ impl MeshArgs {
             conservative: self.conservative,
         };
         let mut warn = |m: &str| eprintln!("hdma: warning: {}: {m}", path.display());
+        if !self.centre_only {
+            return Ok(hdma::mesh::bound::load_mesh_bounded(path, &opts, &mut warn)?.0);
+        }
         Ok(hdma::mesh::load_mesh(path, &opts, &mut warn)?)
+    }
+
+    /// [`Self::voxelize`] with the surface pieces that bound the tree (none with --centre-only).
+    fn voxelize_with_surface(
+        &self,
+        path: &Path,
+    ) -> Result<(hdma::mesh::Voxelized, Option<hdma::mesh::bound::Surface>)> {
+        if self.centre_only {
+            return Ok((self.voxelize(path)?, None));
+        }
+        let opts = hdma::mesh::VoxelizeOptions {
+            resolution: self.resolution,
+            voxel_size: self.voxel_size,
+            conservative: true,
+        };
+        let mut warn = |m: &str| eprintln!("hdma: warning: {}: {m}", path.display());
+        let (v, s) = hdma::mesh::bound::load_mesh_bounded(path, &opts, &mut warn)?;
+        Ok((v, Some(s)))
     }
 }
 
 /// [`load`] for `build`, with the placement of a mesh input (exports in mesh units).
+#[allow(clippy::type_complexity)]
 fn load_build(
     input: &Input,
-) -> Result<(Grid, String, Option<PathBuf>, Option<hdma::export::World>)> {
+) -> Result<(
+    Grid,
+    String,
+    Option<PathBuf>,
+    Option<hdma::export::World>,
+    Option<hdma::mesh::bound::Surface>,
+)> {
     if let Some(path) = input.input.as_ref().filter(|p| hdma::mesh::is_mesh_path(p)) {
-        let v = input.mesh.voxelize(path)?;
+        let (v, surface) = input.mesh.voxelize_with_surface(path)?;
         return Ok((
             v.grid,
             path.display().to_string(),
             Some(path.clone()),
             Some(v.world),
+            surface,
         ));
     }
     let (grid, name, path) = load(input, Some(DEFAULT_SHAPE), true)?;
-    Ok((grid, name, path, None))
+    Ok((grid, name, path, None, None))
 }
 
 fn plot_cmd(
@@ -1130,3 +1247,6 @@ fn render_cmd(
     );
     Ok(0)
 }
+
+mod robot_cli;
+use robot_cli::{robot_cmd, RobotArgs};
