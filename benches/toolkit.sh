@@ -3,8 +3,9 @@
 # spheretree, the CMake port), built from source here, on voxel objects; every level's lattice
 # excess counted by benches/sphere_excess.py, the same counter that reads hdma tree JSON.
 #
-#   TOOLKIT_SRC=DIR benches/toolkit.sh [--skip-run] [VOL ...]
-#   benches/toolkit.sh --src DIR [--skip-run] [VOL ...]
+#   TOOLKIT_SRC=DIR benches/toolkit.sh [--depth D] [--jobs N] [--skip-run] [--jitter J]
+#                                      [--check-intersections] [VOL ...]
+#   benches/toolkit.sh --src DIR [same options] [VOL ...]
 #
 # DIR: the toolkit's source tree, or a (bare) git repository of it, whose HEAD is then exported
 # with `git archive` into $TOOLKIT_BUILD/src. Built with cmake (Release) in $TOOLKIT_BUILD
@@ -17,12 +18,16 @@
 # Mesh: marching cubes (scikit-image, Lewiner) of the binary object padded by one background
 # voxel, iso-level 0.5, vertices in voxel-index space (x, y, z) (voxel (x,y,z) centred at
 # (x,y,z)), vertices jittered by <= 0.001 voxel (seeded) because makeTreeMedial segfaults in its
-# Voronoi code on the exact, degenerate marching-cubes vertices. Flags: the toolkit's own EXAMPLES.txt line for makeTreeMedial with -depth 3:
+# Voronoi code on the exact, degenerate marching-cubes vertices. Flags: the toolkit's own
+# EXAMPLES.txt line for makeTreeMedial with -depth 3 (levels of <= 8, 64, 512 spheres):
 #   -branch 8 -depth 3 -testerLevels 2 -numCover 10000 -minCover 5 -initSpheres 1000
 #   -minSpheres 200 -erFact 2 -nopause -expand -merge
-# (see benches/toolkit.py). One object takes minutes; everything runs under `nice -n 10`.
+# (see benches/toolkit.py). Everything runs under `nice -n 10`. SLOW: Al.100 (43k triangles,
+# 329k cover points: -minCover 5 per triangle dominates -numCover) took 2118 s of CPU; bunny-128
+# (110k triangles) and dragon-128 (80k) take several times that. The tree is built top-down and
+# its first levels do not depend on -depth, so --depth 2 (8 and 64 spheres) is much cheaper.
 #
-# Writes target/toolkit/NAME.obj, NAME-medial.sph, NAME.log and results.json (per object and
+# Writes target/toolkit/NAME.obj (--depth D other than 3: target/toolkit/depthD/), NAME-medial.sph, NAME.log and results.json (per object and
 # level: spheres, excess %, missed object voxels, run time); prints a Markdown table on stdout,
 # progress on stderr. --skip-run re-evaluates the .sph files already there; --jitter J sets the
 # vertex jitter in voxels (0: none); --check-intersections adds an exact self-intersection test
@@ -39,7 +44,7 @@ while [ $# -gt 0 ]; do
     case "$1" in
         --src) src="$2"; shift 2 ;;
         --skip-run|--check-intersections) pass+=("$1"); shift ;;
-        --jitter|--jobs) pass+=("$1" "$2"); shift 2 ;;
+        --jitter|--jobs|--depth) pass+=("$1" "$2"); shift 2 ;;
         *) vols+=("$1"); shift ;;
     esac
 done
@@ -83,5 +88,11 @@ if [ ${#vols[@]} -eq 0 ]; then
     data="$root/../shared/data"
     vols=("$data/dgtal/Al.100.vol" "$data/dgtal/bunny-128.vol" "$data/volgallery/dragon-128.vol")
 fi
-exec nice -n 10 "$venv/bin/python" benches/toolkit.py --bin "$bin" --out-dir "$root/target/toolkit" \
+out="$root/target/toolkit"
+for ((i = 0; i < ${#pass[@]}; i++)); do
+    if [ "${pass[$i]}" = "--depth" ] && [ "${pass[$((i + 1))]}" != 3 ]; then
+        out="$out/depth${pass[$((i + 1))]}"
+    fi
+done
+exec nice -n 10 "$venv/bin/python" benches/toolkit.py --bin "$bin" --out-dir "$out" \
     --commit "$commit" ${pass[@]+"${pass[@]}"} "${vols[@]}"

@@ -189,7 +189,9 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
     if group.len() < 2 {
         return;
     }
-    for _ in 0..3 {
+    // Small groups (the coarse levels) afford more rounds.
+    let rounds = if group.len() <= 16 { 10 } else { 3 };
+    for _ in 0..rounds {
         let owner: Vec<(u32, usize)> = group
             .iter()
             .enumerate()
@@ -330,10 +332,10 @@ fn more_pieces(obj: &Objects, units: &[Unit], mut start: Vec<Node>, m: usize, by
 /// so without excess of their own), dilated by the least `δ` for which `m` of them, picked
 /// greedily by the voxels they add, reach every leaf set's centre; each leaf set then goes to
 /// the seed it is nearest to in additively weighted distance `|x − c| − r`.
-fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Option<Vec<Node>> {
+fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Vec<Vec<Node>> {
     let ids = &node.units;
     if m < 2 || ids.len() <= m {
-        return None;
+        return Vec::new();
     }
     // Coverage is tested on at most 4096 leaf sets (an even sample, weights scaled).
     let stride = ids.len().div_ceil(4096);
@@ -347,7 +349,14 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Option<
     };
     let mut cand: Vec<u32> = ids.clone();
     cand.sort_by_key(|&k| (std::cmp::Reverse(units[k as usize].ball.r2), k));
-    cand.truncate(128);
+    // The largest inscribed balls, and an even sample of the rest (thin parts have only
+    // small ones).
+    let top = if m <= 16 { 192 } else { 96 };
+    if cand.len() > 2 * top {
+        let rest: Vec<u32> = cand[top..].iter().step_by((cand.len() - top) / top).copied().collect();
+        cand.truncate(top);
+        cand.extend(rest);
+    }
     let cb: Vec<([f64; 3], f64)> = cand.iter().map(|&k| ball(k)).collect();
     let greedy = |delta: f64| -> Option<Vec<usize>> {
         let mut covered = vec![false; pos.len()];
@@ -396,7 +405,9 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Option<
     };
     let diam = d2f(lo0, hi0).sqrt() + 1.0;
     let (mut lo, mut hi) = (0.0, diam);
-    let mut picks = greedy(hi)?;
+    let Some(mut picks) = greedy(hi) else {
+        return Vec::new();
+    };
     for _ in 0..10 {
         let mid = (lo + hi) / 2.0;
         match greedy(mid) {
@@ -407,27 +418,40 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Option<
             None => lo = mid,
         }
     }
-    if picks.len() < 2 {
-        return None;
+    // Small cuts (the coarse levels) also try wider margins: fewer, larger seeds.
+    let mut alts = vec![picks];
+    if m <= 16 {
+        for f in [1.1, 1.2, 1.35, 1.5, 1.7] {
+            if let Some(p) = greedy(hi * f) {
+                if !alts.contains(&p) {
+                    alts.push(p);
+                }
+            }
+        }
     }
-    let mut sets: Vec<Vec<u32>> = vec![Vec::new(); picks.len()];
     let all_pos: Vec<[f64; 3]> = ids.iter().map(|&k| centre_of(&units[k as usize])).collect();
-    for (i, p) in all_pos.iter().enumerate() {
-        let s = (0..picks.len())
-            .min_by(|&a, &b| {
-                let (ca, ra) = cb[picks[a]];
-                let (cbb, rb) = cb[picks[b]];
-                (d2f(*p, ca).sqrt() - ra).total_cmp(&(d2f(*p, cbb).sqrt() - rb))
-            })
-            .expect("picks");
-        sets[s].push(ids[i]);
-    }
-    let nodes: Vec<Node> = sets
-        .into_par_iter()
-        .filter(|s| !s.is_empty())
-        .map(|s| make(obj, units, s, node.anc, true))
-        .collect();
-    (nodes.len() >= 2).then_some(nodes)
+    alts.into_iter()
+        .filter(|p| p.len() >= 2)
+        .filter_map(|picks| {
+            let mut sets: Vec<Vec<u32>> = vec![Vec::new(); picks.len()];
+            for (i, p) in all_pos.iter().enumerate() {
+                let s = (0..picks.len())
+                    .min_by(|&a, &b| {
+                        let (ca, ra) = cb[picks[a]];
+                        let (cbb, rb) = cb[picks[b]];
+                        (d2f(*p, ca).sqrt() - ra).total_cmp(&(d2f(*p, cbb).sqrt() - rb))
+                    })
+                    .expect("picks");
+                sets[s].push(ids[i]);
+            }
+            let nodes: Vec<Node> = sets
+                .into_par_iter()
+                .filter(|s| !s.is_empty())
+                .map(|s| make(obj, units, s, node.anc, true))
+                .collect();
+            (nodes.len() >= 2).then_some(nodes)
+        })
+        .collect()
 }
 
 /// Children per parent for a level of `k` spheres: in proportion to each parent's own excess
@@ -498,7 +522,7 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
                     tries.push(pieces(obj, units, n.clone(), m, true));
                 }
                 if k <= FULL_EFFORT {
-                    if let Some(g) = cover_pieces(obj, units, &n, m) {
+                    for g in cover_pieces(obj, units, &n, m) {
                         tries.push(more_pieces(obj, units, g, m, false));
                     }
                 }
