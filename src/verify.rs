@@ -231,22 +231,17 @@ fn rasterize(dims: &[usize], balls: &[Ball]) -> (Vec<u8>, u64) {
 }
 
 /// Path coverage (G2p): object voxels with no chain of parent links from a root to the finest
-/// level whose every sphere contains them.
+/// level whose every sphere contains them. Each sphere of the finest level marks the object
+/// voxels it holds whose every ancestor holds them too; the unmarked object voxels are counted.
+/// The cost is the finest spheres' volume times the depth.
 fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
+    use std::sync::atomic::{AtomicBool, Ordering};
     let d = grid.d();
     let levels = &tree.levels;
-    let mut children: Vec<Vec<Vec<u32>>> = levels.iter().map(|l| vec![Vec::new(); l.spheres.len()]).collect();
-    for li in 1..levels.len() {
-        for (si, s) in levels[li].spheres.iter().enumerate() {
-            if let Some(p) = s.parent {
-                if let Some(c) = children[li - 1].get_mut(p as usize) {
-                    c.push(si as u32);
-                }
-            }
-        }
-    }
-    let holds = |li: usize, si: u32, v: &[f64; 3]| -> bool {
-        let s = &levels[li].spheres[si as usize];
+    let Some(finest) = levels.last() else {
+        return grid.count() as u64;
+    };
+    let holds = |s: &crate::tree::Sphere, v: [f64; 3]| -> bool {
         if s.center.len() != d || !s.radius.is_finite() {
             return false;
         }
@@ -254,29 +249,47 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
         let rr = s.radius * (1.0 + TOL) + TOL;
         dd <= rr * rr
     };
-    let roots: Vec<u32> = (0..levels[0].spheres.len() as u32).collect();
+    // The chain of ancestors of a finest sphere (None: a broken link).
+    let chain = |si: usize| -> Option<Vec<&crate::tree::Sphere>> {
+        let mut out = Vec::with_capacity(levels.len());
+        let mut s = finest.spheres.get(si)?;
+        for li in (0..levels.len() - 1).rev() {
+            let p = s.parent? as usize;
+            s = levels[li].spheres.get(p)?;
+            out.push(s);
+        }
+        (s.parent.is_none()).then_some(out)
+    };
+    let d3 = grid.dims3();
+    let marked: Vec<AtomicBool> = (0..grid.len()).map(|_| AtomicBool::new(false)).collect();
+    finest.spheres.par_iter().enumerate().for_each(|(si, s)| {
+        let Some(anc) = chain(si) else { return };
+        if s.center.len() != d || !s.radius.is_finite() || s.center.iter().any(|c| !c.is_finite()) {
+            return;
+        }
+        let b = Ball::Real(&s.center, s.radius);
+        let Some((z0, z1)) = b.z_range(d) else { return };
+        for z in z0.max(0)..=z1.min(d3[2] as i64 - 1) {
+            let Some((ya, yb)) = b.y_range(d, z) else { continue };
+            let (ya, yb) = if d < 2 { (0.0, 0.0) } else { (ya, yb) };
+            for y in (ya.ceil() as i64).max(0)..=(yb.floor() as i64).min(d3[1] as i64 - 1) {
+                let Some((xa, xb)) = b.row(d, y, z) else { continue };
+                for x in (xa.ceil() as i64).max(0)..=(xb.floor() as i64).min(d3[0] as i64 - 1) {
+                    let i = grid.index([x as usize, y as usize, z as usize]);
+                    if !grid.get(i) || marked[i].load(Ordering::Relaxed) {
+                        continue;
+                    }
+                    let v = [x as f64, y as f64, z as f64];
+                    if holds(s, v) && anc.iter().all(|a| holds(a, v)) {
+                        marked[i].store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+    });
     (0..grid.len())
         .into_par_iter()
-        .filter(|&i| grid.get(i))
-        .filter(|&i| {
-            let c = grid.coords(i);
-            let v = [c[0] as f64, c[1] as f64, c[2] as f64];
-            let mut front: Vec<u32> = roots.iter().copied().filter(|&s| holds(0, s, &v)).collect();
-            for li in 1..levels.len() {
-                if front.is_empty() {
-                    break;
-                }
-                let mut next: Vec<u32> = front
-                    .iter()
-                    .flat_map(|&p| children[li - 1][p as usize].iter().copied())
-                    .filter(|&s| holds(li, s, &v))
-                    .collect();
-                next.sort_unstable();
-                next.dedup();
-                front = next;
-            }
-            front.is_empty()
-        })
+        .filter(|&i| grid.get(i) && !marked[i].load(Ordering::Relaxed))
         .count() as u64
 }
 

@@ -657,7 +657,7 @@ fn catalogue() -> Vec<Case> {
             files: vec![(b("in.vol"), vol(64, 64, 64, 2, &vec![255; 1 << 18]))],
             args: build_args("in.vol", &[]),
             code: 2,
-            stderr: "hdma: error: {dir}/in.vol: not enough memory: a build of 64×64×64 voxels on the cpu backend (22 B/voxel) needs about 5.5 MiB of host memory; 3.0 MiB is the limit HDMA_MEMORY_LIMIT=3M\n".into(),
+            stderr: "hdma: error: {dir}/in.vol: not enough memory: a build of 64×64×64 voxels on the cpu backend (24 B/voxel) needs about 6.0 MiB of host memory; 3.0 MiB is the limit HDMA_MEMORY_LIMIT=3M\n".into(),
             outputs: vec![],
             env: vec![("HDMA_MEMORY_LIMIT", "3M")],
             stdout: "",

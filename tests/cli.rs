@@ -233,6 +233,32 @@ fn verify_catches_a_tampered_tree() {
         "cpu",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // The default (tight) tree: a shrunk sphere breaks coverage, chains and the claimed error.
+    let mut tree: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let levels = tree["levels"].as_array_mut().unwrap();
+    let r = levels[1]["spheres"][0]["radius"].as_f64().unwrap();
+    levels[1]["spheres"][0]["radius"] = serde_json::json!(r * 0.5);
+    std::fs::write(&out, serde_json::to_vec(&tree).unwrap()).unwrap();
+    let o = hdma(&["verify", out.to_str().unwrap(), "--shape", "torus:32"]);
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "{s}");
+    assert!(s.contains("G1 coverage: FAILS") && s.contains("G2p path coverage: FAILS"), "{s}");
+    assert!(s.contains("problem: level 1: the file claims"), "{s}");
+    // An extended tree: nesting (G2) must fail.
+    let o = hdma(&[
+        "build",
+        "--shape",
+        "torus:32",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+        "--algorithm",
+        "extended",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
     let mut tree: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     // Shrink one sphere of a middle level: nesting (G2) must fail.
