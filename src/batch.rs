@@ -600,6 +600,7 @@ pub fn run_batch<B: Backend>(
                         build(backend, &g, &opts.build, &mut |_| {}).and_then(|(mut tree, st)| {
                             if let Some(s) = &surface {
                                 crate::mesh::bound::bound_tree(&mut tree, s)?;
+                                crate::tree::recount(&mut tree, &g);
                             }
                             Ok((tree, st))
                         });

@@ -542,6 +542,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 build(backend, &grid, &opts, &mut progress).context(name.clone())?;
             if let Some(s) = &surface {
                 hdma::mesh::bound::bound_tree(&mut tree, s).context(name.clone())?;
+                hdma::tree::recount(&mut tree, &grid);
             }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
             // One format's failure costs no other: each is written or reported on its own.
@@ -689,7 +690,11 @@ fn print_summary(
         grid.dims(),
         tree.object_voxels,
         tree.algorithm,
-        if tight { String::new() } else { format!(", factor {}", tree.factor) },
+        if tight {
+            String::new()
+        } else {
+            format!(", factor {}", tree.factor)
+        },
         if tree.nested { ", nested" } else { "" },
     );
     if tight {

@@ -139,8 +139,12 @@ impl Ball<'_> {
         match *self {
             Ball::Real(c, r) => {
                 let rr = r * (1.0 + TOL) + TOL;
-                (rr.is_finite() && c[2].is_finite())
-                    .then(|| ((c[2] - rr).floor() as i64 - 1, (c[2] + rr).ceil() as i64 + 1))
+                (rr.is_finite() && c[2].is_finite()).then(|| {
+                    (
+                        (c[2] - rr).floor() as i64 - 1,
+                        (c[2] + rr).ceil() as i64 + 1,
+                    )
+                })
             }
             Ball::Lattice(c, r2) => {
                 let r = (r2.max(0) as f64).sqrt().ceil() as i64 + 1;
@@ -177,13 +181,14 @@ fn rasterize(dims: &[usize], balls: &[Ball]) -> (Vec<u8>, u64) {
     let plane = d3[0] * d3[1];
     let mut out = vec![0u8; plane * d3[2]];
     let zs: Vec<(i64, i64)> = balls.iter().filter_map(|b| b.z_range(d)).collect();
-    let (Some(zmin), Some(zmax)) = (zs.iter().map(|z| z.0).min(), zs.iter().map(|z| z.1).max()) else {
+    let (Some(zmin), Some(zmax)) = (zs.iter().map(|z| z.0).min(), zs.iter().map(|z| z.1).max())
+    else {
         return (out, 0);
     };
     let total: u64 = (zmin..=zmax)
         .into_par_iter()
         .map(|z| {
-            let mut rows: std::collections::BTreeMap<i64, Vec<(i64, i64)>> = Default::default();
+            let mut iv: Vec<(i64, i64, i64)> = Vec::new();
             for b in balls {
                 let Some((ya, yb)) = b.y_range(d, z) else {
                     continue;
@@ -193,25 +198,33 @@ fn rasterize(dims: &[usize], balls: &[Ball]) -> (Vec<u8>, u64) {
                     if let Some((xa, xb)) = b.row(d, y, z) {
                         let (x0, x1) = (xa.ceil() as i64, xb.floor() as i64);
                         if x1 >= x0 {
-                            rows.entry(y).or_default().push((x0, x1));
+                            iv.push((y, x0, x1));
                         }
                     }
                 }
             }
+            iv.sort_unstable();
             let mut count = 0u64;
             let mut fills = Vec::new();
-            for (y, mut row) in rows {
-                row.sort_unstable();
+            let inside_plane = z >= 0 && (z as usize) < d3[2];
+            let mut k = 0;
+            while k < iv.len() {
+                let y = iv[k].0;
                 let mut filled = i64::MIN; // everything below is counted
-                for (a, b) in row {
+                while k < iv.len() && iv[k].0 == y {
+                    let (_, a, b) = iv[k];
+                    k += 1;
                     let a = a.max(filled);
                     if a <= b {
                         count += (b - a + 1) as u64;
                         filled = b + 1;
-                        let inside = z >= 0 && (z as usize) < d3[2] && y >= 0 && (y as usize) < d3[1];
                         let (fa, fb) = (a.max(0), b.min(d3[0] as i64 - 1));
-                        if inside && fa <= fb {
-                            fills.push((z as usize * plane + y as usize * d3[0], fa as usize, fb as usize));
+                        if inside_plane && y >= 0 && (y as usize) < d3[1] && fa <= fb {
+                            fills.push((
+                                z as usize * plane + y as usize * d3[0],
+                                fa as usize,
+                                fb as usize,
+                            ));
                         }
                     }
                 }
@@ -270,10 +283,14 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
         let b = Ball::Real(&s.center, s.radius);
         let Some((z0, z1)) = b.z_range(d) else { return };
         for z in z0.max(0)..=z1.min(d3[2] as i64 - 1) {
-            let Some((ya, yb)) = b.y_range(d, z) else { continue };
+            let Some((ya, yb)) = b.y_range(d, z) else {
+                continue;
+            };
             let (ya, yb) = if d < 2 { (0.0, 0.0) } else { (ya, yb) };
             for y in (ya.ceil() as i64).max(0)..=(yb.floor() as i64).min(d3[1] as i64 - 1) {
-                let Some((xa, xb)) = b.row(d, y, z) else { continue };
+                let Some((xa, xb)) = b.row(d, y, z) else {
+                    continue;
+                };
                 for x in (xa.ceil() as i64).max(0)..=(xb.floor() as i64).min(d3[0] as i64 - 1) {
                     let i = grid.index([x as usize, y as usize, z as usize]);
                     if !grid.get(i) || marked[i].load(Ordering::Relaxed) {
@@ -313,8 +330,6 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     let leaves = tree.levels.last().expect("nonempty");
     let budget = tree.max_spheres.is_some();
     let mut leaves_exact = leaves.scale == 1 && !budget;
-    // The leaves are open discrete balls: their cover is the reconstruction itself.
-    let mut leaf_cover = None;
     if leaves_exact {
         let mut balls = Vec::with_capacity(leaves.spheres.len());
         for s in &leaves.spheres {
@@ -330,7 +345,6 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
         }
         let rec = rasterize(grid.dims(), &balls);
         leaves_exact = leaves_exact && rec.0 == grid.data();
-        leaf_cover = Some(rec);
     }
     let mut levels = Vec::new();
     for (li, level) in tree.levels.iter().enumerate() {
@@ -374,10 +388,9 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
                 },
             }
         }
-        let (covered, total) = match (&leaf_cover, li + 1 == tree.levels.len()) {
-            (Some(rec), true) => rec.clone(),
-            _ => rasterize(grid.dims(), &spheres),
-        };
+        // The error counts the spheres as consumers read them (centre and radius), the leaves
+        // too (their discrete balls are checked for G3 above).
+        let (covered, total) = rasterize(grid.dims(), &spheres);
         let (uncovered, inside) = covered
             .par_iter()
             .zip(grid.data().par_iter())

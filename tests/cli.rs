@@ -243,7 +243,10 @@ fn verify_catches_a_tampered_tree() {
     let o = hdma(&["verify", out.to_str().unwrap(), "--shape", "torus:32"]);
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success(), "{s}");
-    assert!(s.contains("G1 coverage: FAILS") && s.contains("G2p path coverage: FAILS"), "{s}");
+    assert!(
+        s.contains("G1 coverage: FAILS") && s.contains("G2p path coverage: FAILS"),
+        "{s}"
+    );
     assert!(s.contains("problem: level 1: the file claims"), "{s}");
     // An extended tree: nesting (G2) must fail.
     let o = hdma(&[

@@ -446,7 +446,7 @@ fn cli_build_formats() {
     assert!(!fl.is_empty() && fl.len() <= 50);
     let u = std::fs::read_to_string(dir.path().join("tree.urdf")).unwrap();
     assert_eq!(urdf::read_urdf_spheres(&u).len(), fl.len());
-    // The root in world units: origin + 0.5 · centre.
+    // The root in world units: origin + 0.5 · centre (the same tree, as JSON).
     let o = hdma(&[
         "build",
         "--backend",
@@ -455,6 +455,8 @@ fn cli_build_formats() {
         "balls:40",
         "--out",
         b,
+        "--max-spheres",
+        "50",
     ]);
     assert!(o.status.success());
     let tree = hdma::verify::read_tree(&base).unwrap();

@@ -662,7 +662,11 @@ fn device_lost_mid_build_ends_the_build_with_an_error() {
         let r = hdma::tree::build(
             &mut gpu,
             &g,
-            &hdma::tree::BuildOptions::default(),
+            // The paper's extended tree: GPU work at every level.
+            &hdma::tree::BuildOptions {
+                algorithm: hdma::tree::Algorithm::Extended,
+                ..Default::default()
+            },
             &mut |_| {
                 levels += 1;
                 if levels == 2 {

@@ -35,10 +35,7 @@ fn same_tree(grid: &hdma::volume::Grid, opts: &BuildOptions) {
     let (g, gs) = build(&mut gpu, grid, opts, &mut |l| eprintln!("gpu: {l}")).unwrap();
     eprintln!("gpu build {:.1} s {gs:?}", t.elapsed().as_secs_f64());
     let t = Instant::now();
-    let (c, cs) = build(&mut CpuBackend, grid, opts, &mut |l| {
-        eprintln!("cpu: {l}")
-    })
-    .unwrap();
+    let (c, cs) = build(&mut CpuBackend, grid, opts, &mut |l| eprintln!("cpu: {l}")).unwrap();
     eprintln!("cpu build {:.1} s {cs:?}", t.elapsed().as_secs_f64());
     assert!(g == c, "GPU and CPU trees of bunny-512 differ");
     let rep = hdma::verify::verify(&g, grid);

@@ -12,7 +12,11 @@ fn tree() -> hdma::tree::SphereTree {
     build(
         &mut CpuBackend,
         &grid,
-        &BuildOptions::default(),
+        &BuildOptions {
+            // The kernel checks that every node lies inside its parent (G2).
+            algorithm: hdma::tree::Algorithm::Extended,
+            ..Default::default()
+        },
         &mut |_| {},
     )
     .unwrap()

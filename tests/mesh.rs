@@ -731,8 +731,15 @@ fn cli_builds_and_verifies_meshes() {
         assert!(
             s.origin[0] > 3.0 && s.origin[0] < 47.0 && s.origin[2] > -5.0 && s.origin[2] < 19.0
         );
-        assert!(s.radius >= 2.0 - 1e-9, "radius {} (voxel 2)", s.radius);
+        assert!(
+            s.radius.is_finite() && s.radius >= 0.0,
+            "radius {}",
+            s.radius
+        );
     }
+    // Radii in mesh units: a leaf of one voxel has radius 0 (tight leaves), larger ones are
+    // whole multiples of the voxel (2) or more.
+    assert!(fl.iter().any(|s| s.radius >= 2.0 - 1e-9));
     // An open mesh warns on stderr.
     let mut open = uv_sphere([0.0; 3], 1.0, 8, 12);
     open.triangles.pop();

@@ -181,7 +181,10 @@ fn guarantees_hold_on_every_level() {
                 None => assert_eq!(rep.leaves_exact, Some(true), "{at}: G3 fails: {rep:?}"),
                 Some(k) => {
                     assert_eq!(rep.leaves_exact, None, "{at}");
-                    assert!(tree.levels.iter().all(|l| l.spheres.len() <= k), "{at}: over budget");
+                    assert!(
+                        tree.levels.iter().all(|l| l.spheres.len() <= k),
+                        "{at}: over budget"
+                    );
                 }
             }
             match opts.algorithm {
@@ -208,13 +211,23 @@ fn guarantees_hold_on_every_level() {
                 assert_eq!(tree.levels[0].spheres.len(), 1, "{at}");
                 let n = tree.levels.len() - usize::from(opts.max_spheres.is_none());
                 for (j, l) in tree.levels[..n].iter().enumerate() {
-                    let cap = opts.branch.pow(j as u32).min(opts.max_spheres.unwrap_or(usize::MAX));
-                    assert!(l.spheres.len() <= cap, "{at}: level {j} has {}", l.spheres.len());
+                    let cap = opts
+                        .branch
+                        .pow(j as u32)
+                        .min(opts.max_spheres.unwrap_or(usize::MAX));
+                    assert!(
+                        l.spheres.len() <= cap,
+                        "{at}: level {j} has {}",
+                        l.spheres.len()
+                    );
                 }
                 continue_checks_tight(&tree, &at);
             } else {
-                // Scales grow by the factor from the leaves up.
-                assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
+                // Scales grow by the factor from the leaves up; the leaves hold no background
+                // voxel (border ignore: they may reach past the grid, which counts).
+                if opts.border == Border::Background {
+                    assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
+                }
                 for w in tree.levels.windows(2) {
                     assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
                 }
@@ -236,11 +249,18 @@ fn continue_checks_tight(tree: &SphereTree, at: &str) {
         let above = tree.levels[li - 1].spheres.len();
         let mut has_child = vec![false; above];
         for s in &tree.levels[li].spheres {
-            let p = s.parent.unwrap_or_else(|| panic!("{at}: level {li} sphere without parent")) as usize;
+            let p = s
+                .parent
+                .unwrap_or_else(|| panic!("{at}: level {li} sphere without parent"))
+                as usize;
             assert!(p < above, "{at}");
             has_child[p] = true;
         }
-        assert!(has_child.iter().all(|&c| c), "{at}: level {} has a childless sphere", li - 1);
+        assert!(
+            has_child.iter().all(|&c| c),
+            "{at}: level {} has a childless sphere",
+            li - 1
+        );
     }
 }
 
@@ -266,7 +286,12 @@ fn path_coverage_check_catches_broken_chains() {
         let far = (0..parents.len())
             .max_by(|&a, &b| {
                 let d = |p: usize| -> f64 {
-                    parents[p].center.iter().zip(&s.center).map(|(x, y)| (x - y).powi(2)).sum()
+                    parents[p]
+                        .center
+                        .iter()
+                        .zip(&s.center)
+                        .map(|(x, y)| (x - y).powi(2))
+                        .sum()
                 };
                 d(a).total_cmp(&d(b))
             })

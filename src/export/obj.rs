@@ -67,9 +67,18 @@ pub fn write_obj_detail(
         spheres.len(),
         f.len()
     ));
+    // A sphere of radius 0 (a leaf of one voxel) gets the smallest positive radius of the
+    // level: a polyhedron that holds its point and that the printed digits resolve.
+    let rmin = spheres
+        .iter()
+        .map(|s| s.radius)
+        .filter(|r| *r > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let rmin = if rmin.is_finite() { rmin } else { 1e-3 };
     for (i, sp) in spheres.iter().enumerate() {
         let base = 1 + i * v.len();
-        let k = sp.radius / dmin * (1.0 + MARGIN);
+        let r = if sp.radius > 0.0 { sp.radius } else { rmin };
+        let k = r / dmin * (1.0 + MARGIN);
         s.push_str(&format!("o sphere_{i}\n"));
         for p in &v {
             s.push_str(&format!(

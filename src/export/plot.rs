@@ -47,8 +47,16 @@ pub fn tree_series(tree: &SphereTree, label: &str) -> Series {
 /// Error against spheres of `series` as an SVG document titled `title`.
 pub fn plot_series(series: &[Series], title: &str) -> String {
     let ok = |v: f64| v.is_finite() && v > 0.0;
-    let xs: Vec<f64> = series.iter().flat_map(|s| s.points.iter().map(|p| p.0)).filter(|&v| ok(v)).collect();
-    let ys: Vec<f64> = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|&v| ok(v)).collect();
+    let xs: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .filter(|&v| ok(v))
+        .collect();
+    let ys: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|&v| ok(v))
+        .collect();
     let range = |v: &[f64]| -> (f64, f64) {
         let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -108,13 +116,25 @@ pub fn plot_series(series: &[Series], title: &str) -> String {
     ));
     for (k, se) in series.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
-        let mut pts: Vec<(f64, f64)> = se.points.iter().copied().filter(|p| ok(p.0) && p.1.is_finite()).collect();
+        let mut pts: Vec<(f64, f64)> = se
+            .points
+            .iter()
+            .copied()
+            .filter(|p| ok(p.0) && p.1.is_finite())
+            .collect();
         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let line: Vec<String> = pts.iter().map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y))).collect();
+        let line: Vec<String> = pts
+            .iter()
+            .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+            .collect();
         out.push_str(&format!(
             "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"{}/>\n",
             line.join(" "),
-            if se.dashed { " stroke-dasharray=\"6 4\"" } else { "" }
+            if se.dashed {
+                " stroke-dasharray=\"6 4\""
+            } else {
+                ""
+            }
         ));
         for &(x, y) in &pts {
             out.push_str(&format!(

@@ -391,6 +391,7 @@ pub fn spherize_robot<B: Backend>(
         let (mut tree, _) = build(backend, &v.grid, &opts.build, &mut |_| {}).map_err(at)?;
         if let Some(s) = surf {
             crate::mesh::bound::bound_tree(&mut tree, s).map_err(at)?;
+            crate::tree::recount(&mut tree, &v.grid);
         }
         let d = v.grid.dims3();
         reports.push(LinkReport {

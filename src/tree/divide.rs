@@ -89,9 +89,13 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
         return None;
     }
     let cen: Vec<[f64; 3]> = ids.iter().map(|&k| centre_of(&units[k as usize])).collect();
-    let w: Vec<f64> = ids.iter().map(|&k| units[k as usize].count as f64).collect();
+    let w: Vec<f64> = ids
+        .iter()
+        .map(|&k| units[k as usize].count as f64)
+        .collect();
     let tw: f64 = w.iter().sum();
-    let m: [f64; 3] = std::array::from_fn(|a| cen.iter().zip(&w).map(|(c, w)| c[a] * w).sum::<f64>() / tw);
+    let m: [f64; 3] =
+        std::array::from_fn(|a| cen.iter().zip(&w).map(|(c, w)| c[a] * w).sum::<f64>() / tw);
     let far = |p: [f64; 3]| {
         (0..cen.len())
             .max_by(|&i, &j| d2f(cen[i], p).total_cmp(&d2f(cen[j], p)).then(j.cmp(&i)))
@@ -125,7 +129,11 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
     let halves = |side: &[bool]| {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for (i, &s) in side.iter().enumerate() {
-            if s { y.push(ids[i]) } else { x.push(ids[i]) }
+            if s {
+                y.push(ids[i])
+            } else {
+                x.push(ids[i])
+            }
         }
         (x, y)
     };
@@ -136,7 +144,10 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
     );
     let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
-    let pts: Vec<Vec<[i64; 3]>> = ids.iter().map(|&k| unit_pts(obj, &units[k as usize])).collect();
+    let pts: Vec<Vec<[i64; 3]>> = ids
+        .iter()
+        .map(|&k| unit_pts(obj, &units[k as usize]))
+        .collect();
     for _ in 0..2 {
         let next: Vec<bool> = pts
             .iter()
@@ -263,7 +274,13 @@ fn pieces(obj: &Objects, units: &[Unit], node: Node, m: usize, by_gain: bool) ->
 }
 
 /// Splits the pieces `start` further, as [`pieces`], until there are `m`.
-fn more_pieces(obj: &Objects, units: &[Unit], mut start: Vec<Node>, m: usize, by_gain: bool) -> Vec<Node> {
+fn more_pieces(
+    obj: &Objects,
+    units: &[Unit],
+    mut start: Vec<Node>,
+    m: usize,
+    by_gain: bool,
+) -> Vec<Node> {
     if start.len() >= m {
         return start;
     }
@@ -340,7 +357,10 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Vec<Vec
     // Coverage is tested on at most 4096 leaf sets (an even sample, weights scaled).
     let stride = ids.len().div_ceil(4096);
     let sample: Vec<u32> = ids.iter().step_by(stride).copied().collect();
-    let pos: Vec<[f64; 3]> = sample.iter().map(|&k| centre_of(&units[k as usize])).collect();
+    let pos: Vec<[f64; 3]> = sample
+        .iter()
+        .map(|&k| centre_of(&units[k as usize]))
+        .collect();
     let w: Vec<u64> = sample.iter().map(|&k| units[k as usize].count).collect();
     let ball = |k: u32| {
         let b = units[k as usize].ball;
@@ -353,7 +373,11 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Vec<Vec
     // small ones).
     let top = if m <= 16 { 192 } else { 96 };
     if cand.len() > 2 * top {
-        let rest: Vec<u32> = cand[top..].iter().step_by((cand.len() - top) / top).copied().collect();
+        let rest: Vec<u32> = cand[top..]
+            .iter()
+            .step_by((cand.len() - top) / top)
+            .copied()
+            .collect();
         cand.truncate(top);
         cand.extend(rest);
     }
@@ -469,7 +493,10 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
             break;
         }
         // Excess^0.75: measured a little better than plain proportion on Al, bunny and dragon.
-        let w: Vec<f64> = open.iter().map(|&i| (parents[i].own as f64 + 1.0).powf(0.75)).collect();
+        let w: Vec<f64> = open
+            .iter()
+            .map(|&i| (parents[i].own as f64 + 1.0).powf(0.75))
+            .collect();
         let tw: f64 = w.iter().sum();
         let mut given = 0;
         let mut rem: Vec<(f64, usize)> = Vec::new();
@@ -510,7 +537,11 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
     let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
     let mut out: Vec<Snapshot> = Vec::new();
     for &k in targets {
-        let m = if out.is_empty() { vec![k] } else { allocate(&alive, k) };
+        let m = if out.is_empty() {
+            vec![k]
+        } else {
+            allocate(&alive, k)
+        };
         let groups: Vec<Vec<Node>> = alive
             .into_par_iter()
             .zip(m)
@@ -546,7 +577,11 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
         alive = groups.into_iter().flatten().collect();
         out.push(Snapshot {
             balls: alive.iter().map(|n| n.ball).collect(),
-            parent: if out.is_empty() { Vec::new() } else { alive.iter().map(|n| n.anc).collect() },
+            parent: if out.is_empty() {
+                Vec::new()
+            } else {
+                alive.iter().map(|n| n.anc).collect()
+            },
             units: alive.iter().map(|n| n.units.clone()).collect(),
         });
         for (i, n) in alive.iter_mut().enumerate() {

@@ -126,7 +126,8 @@ impl Far {
                 s[a] += units[k as usize].sum[a];
             }
         }
-        let m: [i64; 3] = std::array::from_fn(|a| ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64);
+        let m: [i64; 3] =
+            std::array::from_fn(|a| ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64);
         let mut order: Vec<(f64, usize)> = kids
             .iter()
             .enumerate()
@@ -142,7 +143,13 @@ impl Far {
             m,
             pts: kids
                 .iter()
-                .map(|&k| units[k as usize].extremes.iter().map(|&i| coords(obj, i)).collect())
+                .map(|&k| {
+                    units[k as usize]
+                        .extremes
+                        .iter()
+                        .map(|&i| coords(obj, i))
+                        .collect()
+                })
                 .collect(),
         }
     }

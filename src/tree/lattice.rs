@@ -257,7 +257,10 @@ mod tests {
         assert_eq!(
             union_counts(
                 &Objects::from_grid(&Grid::new(&[3, 3, 3]).unwrap()),
-                &[FBall { c: [0, 0, 0], r2: 64 }]
+                &[FBall {
+                    c: [0, 0, 0],
+                    r2: 64
+                }]
             ),
             (7, 0)
         );

@@ -299,7 +299,6 @@ pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
     best
 }
 
-
 /// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level.
 pub fn build<B: Backend>(
     backend: &mut B,
@@ -322,7 +321,9 @@ pub fn build<B: Backend>(
         ));
     }
     if opts.max_spheres == Some(0) {
-        return Err(Error::Invalid("--max-spheres 0: a level needs at least one sphere".into()));
+        return Err(Error::Invalid(
+            "--max-spheres 0: a level needs at least one sphere".into(),
+        ));
     }
     let object_voxels = grid.count() as u64;
     if object_voxels == 0 {
@@ -344,11 +345,16 @@ pub fn build<B: Backend>(
     let finest = backend.upload(grid)?;
     let objects = objects::Objects::from_grid(grid);
     let mut levels = match opts.algorithm {
-        Algorithm::Tight => tight::levels(backend, grid, &finest, &objects, opts, &mut st, progress)?,
+        Algorithm::Tight => {
+            tight::levels(backend, grid, &finest, &objects, opts, &mut st, progress)?
+        }
         _ => paper::levels(backend, grid, &finest, opts, &mut st, progress)?,
     };
     if opts.branch < 2 {
-        return Err(Error::Invalid(format!("--branch {}: a level needs at least 2 children per sphere", opts.branch)));
+        return Err(Error::Invalid(format!(
+            "--branch {}: a level needs at least 2 children per sphere",
+            opts.branch
+        )));
     }
     if let (Some(k), false) = (opts.max_spheres, opts.algorithm == Algorithm::Tight) {
         let t = Instant::now();
@@ -362,14 +368,15 @@ pub fn build<B: Backend>(
     let mut out_levels = Vec::with_capacity(levels.len());
     for w in levels.into_iter().rev() {
         let exact_leaves = w.exact;
-        let (extra, missed) = if exact_leaves && !opts.check_leaves && opts.border == Border::Background {
-            // The leaves are the RDMA: their balls hold no background voxel and stay in the
-            // grid (border `background`), and each voxel lies in its power label's ball.
-            (0, 0)
-        } else {
-            let (lat, inobj) = lattice::union_counts(&objects, &w.fballs);
-            (lat - inobj, object_voxels - inobj)
-        };
+        let (extra, missed) =
+            if exact_leaves && !opts.check_leaves && opts.border == Border::Background {
+                // The leaves are the RDMA: their balls hold no background voxel and stay in the
+                // grid (border `background`), and each voxel lies in its power label's ball.
+                (0, 0)
+            } else {
+                let (lat, inobj) = lattice::union_counts(&objects, &w.fballs);
+                (lat - inobj, object_voxels - inobj)
+            };
         if missed != 0 {
             return Err(Error::Invalid(format!(
                 "internal: level of scale {} misses {missed} object voxels (coverage guarantee G1 broken); please report this input",
@@ -404,4 +411,21 @@ pub fn build<B: Backend>(
         max_spheres: opts.max_spheres,
     };
     Ok((tree, st))
+}
+
+/// Recounts every level's error of `tree` against `grid` (after its radii were changed, e.g.
+/// by the mesh bound), with the same exact count as the builder.
+pub fn recount(tree: &mut SphereTree, grid: &Grid) {
+    let objects = objects::Objects::from_grid(grid);
+    let n = grid.count().max(1) as u64;
+    for l in &mut tree.levels {
+        let balls: Vec<FBall> = l
+            .spheres
+            .iter()
+            .map(|s| lattice::from_real(&s.center, s.radius))
+            .collect();
+        let (lat, inobj) = lattice::union_counts(&objects, &balls);
+        l.extra_voxels = lat - inobj;
+        l.error_percent = 100.0 * l.extra_voxels as f64 / n as f64;
+    }
 }

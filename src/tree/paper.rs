@@ -1,7 +1,10 @@
 //! The paper's trees: reversible (Section 3.2), extended (Algorithm 2) and the Sphere-DAG
 //! (Algorithm 1), level by level on the OR pyramid.
 use super::lattice::{from_real, FBall};
-use super::{block_ball_4r2, fixed, grid_coords, leaf_fball, leaf_sphere, world_center, Algorithm, BuildOptions, BuildStats, Sphere, Work};
+use super::{
+    block_ball_4r2, fixed, grid_coords, leaf_fball, leaf_sphere, world_center, Algorithm,
+    BuildOptions, BuildStats, Sphere, Work,
+};
 use crate::backend::Backend;
 use crate::cpu::rdma::Ball;
 use crate::cpu::reverse::{check_weight, Site};
@@ -31,7 +34,7 @@ pub(super) fn levels<B: Backend>(
     let d = grid.d();
 
     // Level N: the exact RDMA of the input.
-        let t = Instant::now();
+    let t = Instant::now();
     let (mut labels, balls) = backend.medial_axis(&finest, opts.border)?;
     st.medial_axis += t.elapsed();
     let dims = grid.dims().to_vec();
@@ -42,7 +45,10 @@ pub(super) fn levels<B: Backend>(
             leaf_sphere(g, b.r2 as i64, d)
         })
         .collect();
-    let fballs = balls.iter().map(|b| leaf_fball(&grid_coords(&dims, b.index), b.r2 as i64)).collect();
+    let fballs = balls
+        .iter()
+        .map(|b| leaf_fball(&grid_coords(&dims, b.index), b.r2 as i64))
+        .collect();
     let mut levels = vec![Work {
         scale: 1,
         dims: dims.clone(),

@@ -56,13 +56,20 @@ pub(super) fn levels<B: Backend>(
     drop(lab);
     st.linking += t.elapsed();
     let grids: Vec<Vec<u32>> = balls.iter().map(|b| grid_coords(&dims, b.index)).collect();
-    let leaf_balls: Vec<_> = grids.iter().zip(&balls).map(|(g, b)| leaf_fball(g, b.r2 as i64)).collect();
+    let leaf_balls: Vec<_> = grids
+        .iter()
+        .zip(&balls)
+        .map(|(g, b)| leaf_fball(g, b.r2 as i64))
+        .collect();
     let mut leaves: Vec<Sphere> = grids
         .into_iter()
         .zip(&balls)
         .map(|(g, b)| leaf_sphere(g, b.r2 as i64, d))
         .collect();
-    progress(&format!("leaves: {} spheres (the RDMA of {dims:?})", leaves.len()));
+    progress(&format!(
+        "leaves: {} spheres (the RDMA of {dims:?})",
+        leaves.len()
+    ));
 
     let t = Instant::now();
     let units = units(objects, &set, &leaf_balls);
@@ -100,7 +107,11 @@ pub(super) fn levels<B: Backend>(
                 radius: radius_of(b.r2),
                 parent: (j > 0).then(|| s.parent[i]),
                 grid: (0..d)
-                    .map(|a| (b.c[a] as f64 / Q as f64).round().clamp(0.0, dims[a] as f64 - 1.0) as u32)
+                    .map(|a| {
+                        (b.c[a] as f64 / Q as f64)
+                            .round()
+                            .clamp(0.0, dims[a] as f64 - 1.0) as u32
+                    })
                     .collect(),
                 r2: 0,
                 dag_parents: None,
@@ -137,42 +148,53 @@ fn nest(levels: &mut [Work]) {
             }
         }
         let d = fine.dims.len();
-        coarse.fballs.par_iter_mut().zip(kids.par_iter()).for_each(|(pb, ks)| {
-            if ks.is_empty() {
-                return;
-            }
-            let reach = |c: [f64; 3]| -> f64 {
-                ks.iter()
-                    .map(|(k, r)| (0..3).map(|a| (c[a] - k[a]).powi(2)).sum::<f64>().sqrt() + r)
-                    .fold(0.0, f64::max)
-            };
-            let c0: [f64; 3] = std::array::from_fn(|a| pb.c[a] as f64);
-            // Bădoiu–Clarkson on the children's spheres: step towards the farthest far side.
-            let mut c = c0;
-            for it in 1..=64 {
-                let (k, r) = ks
-                    .iter()
-                    .max_by(|x, y| {
-                        let e = |z: &([f64; 3], f64)| (0..3).map(|a| (c[a] - z.0[a]).powi(2)).sum::<f64>().sqrt() + z.1;
-                        e(x).total_cmp(&e(y))
-                    })
-                    .expect("children");
-                let dist = (0..3).map(|a| (k[a] - c[a]).powi(2)).sum::<f64>().sqrt();
-                let far: [f64; 3] = if dist > 0.0 {
-                    std::array::from_fn(|a| k[a] + (k[a] - c[a]) / dist * r)
-                } else {
-                    *k
-                };
-                for a in 0..d {
-                    c[a] += (far[a] - c[a]) / (it as f64 + 1.0);
+        coarse
+            .fballs
+            .par_iter_mut()
+            .zip(kids.par_iter())
+            .for_each(|(pb, ks)| {
+                if ks.is_empty() {
+                    return;
                 }
-            }
-            let c1: [i64; 3] = std::array::from_fn(|a| if a < d { c[a].round() as i64 } else { 0 });
-            let c1f: [f64; 3] = std::array::from_fn(|a| c1[a] as f64);
-            let (best, r) = if reach(c1f) < reach(c0) { (c1, reach(c1f)) } else { (pb.c, reach(c0)) };
-            pb.c = best;
-            pb.r2 = (r * r).ceil() as i64 + 2;
-        });
+                let reach = |c: [f64; 3]| -> f64 {
+                    ks.iter()
+                        .map(|(k, r)| (0..3).map(|a| (c[a] - k[a]).powi(2)).sum::<f64>().sqrt() + r)
+                        .fold(0.0, f64::max)
+                };
+                let c0: [f64; 3] = std::array::from_fn(|a| pb.c[a] as f64);
+                // Bădoiu–Clarkson on the children's spheres: step towards the farthest far side.
+                let mut c = c0;
+                for it in 1..=64 {
+                    let (k, r) = ks
+                        .iter()
+                        .max_by(|x, y| {
+                            let e = |z: &([f64; 3], f64)| {
+                                (0..3).map(|a| (c[a] - z.0[a]).powi(2)).sum::<f64>().sqrt() + z.1
+                            };
+                            e(x).total_cmp(&e(y))
+                        })
+                        .expect("children");
+                    let dist = (0..3).map(|a| (k[a] - c[a]).powi(2)).sum::<f64>().sqrt();
+                    let far: [f64; 3] = if dist > 0.0 {
+                        std::array::from_fn(|a| k[a] + (k[a] - c[a]) / dist * r)
+                    } else {
+                        *k
+                    };
+                    for a in 0..d {
+                        c[a] += (far[a] - c[a]) / (it as f64 + 1.0);
+                    }
+                }
+                let c1: [i64; 3] =
+                    std::array::from_fn(|a| if a < d { c[a].round() as i64 } else { 0 });
+                let c1f: [f64; 3] = std::array::from_fn(|a| c1[a] as f64);
+                let (best, r) = if reach(c1f) < reach(c0) {
+                    (c1, reach(c1f))
+                } else {
+                    (pb.c, reach(c0))
+                };
+                pb.c = best;
+                pb.r2 = (r * r).ceil() as i64 + 2;
+            });
         for (s, b) in coarse.spheres.iter_mut().zip(&coarse.fballs) {
             s.radius = radius_of(b.r2);
             for a in 0..d {
