@@ -236,12 +236,23 @@ pub fn leaf_norm2(r2: i64, d: usize) -> i64 {
     n.max(0)
 }
 
+/// The radius written for a sphere whose exact squared radius is `r2` voxels²: `√r2`, except
+/// that a sphere of one voxel (r2 = 0) gets 0.5, which holds the same single lattice point
+/// (planners and simulators refuse spheres of radius 0).
+pub(crate) fn real_radius(r2: f64) -> f64 {
+    if r2 <= 0.0 {
+        0.5
+    } else {
+        r2.sqrt()
+    }
+}
+
 /// A leaf sphere: centre at voxel `g`, real radius `√max{|a|² < r2}` (same lattice points as
 /// the open discrete ball).
 fn leaf_sphere(g: Vec<u32>, r2: i64, d: usize) -> Sphere {
     Sphere {
         center: world_center(&g, 1),
-        radius: (leaf_norm2(r2, d) as f64).sqrt(),
+        radius: real_radius(leaf_norm2(r2, d) as f64),
         parent: None,
         grid: g,
         r2,

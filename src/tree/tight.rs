@@ -104,7 +104,8 @@ pub(super) fn levels<B: Backend>(
             .enumerate()
             .map(|(i, b)| Sphere {
                 center: (0..d).map(|a| b.c[a] as f64 / Q as f64).collect(),
-                radius: radius_of(b.r2),
+                // One voxel (r2 = 0): 0.5 holds the same lattice point.
+                radius: if b.r2 == 0 { 0.5 } else { radius_of(b.r2) },
                 parent: (j > 0).then(|| s.parent[i]),
                 grid: (0..d)
                     .map(|a| {
