@@ -274,6 +274,7 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
         (s.parent.is_none()).then_some(out)
     };
     let d3 = grid.dims3();
+    let data = grid.data();
     let marked: Vec<AtomicBool> = (0..grid.len()).map(|_| AtomicBool::new(false)).collect();
     finest.spheres.par_iter().enumerate().for_each(|(si, s)| {
         let Some(anc) = chain(si) else { return };
@@ -291,9 +292,10 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
                 let Some((xa, xb)) = b.row(d, y, z) else {
                     continue;
                 };
+                let base = (z as usize * d3[1] + y as usize) * d3[0];
                 for x in (xa.ceil() as i64).max(0)..=(xb.floor() as i64).min(d3[0] as i64 - 1) {
-                    let i = grid.index([x as usize, y as usize, z as usize]);
-                    if !grid.get(i) || marked[i].load(Ordering::Relaxed) {
+                    let i = base + x as usize;
+                    if marked[i].load(Ordering::Relaxed) || data[i] == 0 {
                         continue;
                     }
                     let v = [x as f64, y as f64, z as f64];
