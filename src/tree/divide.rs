@@ -6,7 +6,7 @@
 //! sets may move between siblings (Lloyd rounds). Every level's sets are unions of the finer
 //! level's sets, so each voxel's chain of spheres contains it (G2p), and each sphere is fitted
 //! to its own voxels (G1).
-use super::fit::{coords, fit_parent, max_dist2, Unit};
+use super::fit::{fit_parent, max_dist2, Unit};
 use super::lattice::{union_counts, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
@@ -34,10 +34,6 @@ struct Node {
     tried: bool,
     /// The centre went through the pattern search.
     searched: bool,
-}
-
-fn unit_pts(obj: &Objects, u: &Unit) -> Vec<[i64; 3]> {
-    u.extremes.iter().map(|&i| coords(obj, i)).collect()
 }
 
 fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) -> Node {
@@ -144,10 +140,7 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
     );
     let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
-    let pts: Vec<Vec<[i64; 3]>> = ids
-        .iter()
-        .map(|&k| unit_pts(obj, &units[k as usize]))
-        .collect();
+    let pts: Vec<&[[i32; 3]]> = ids.iter().map(|&k| &units[k as usize].pts[..]).collect();
     for _ in 0..2 {
         let next: Vec<bool> = pts
             .iter()
@@ -211,8 +204,8 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
         let moved: Vec<(u32, usize)> = owner
             .par_iter()
             .map(|&(u, g)| {
-                let p = unit_pts(obj, &units[u as usize]);
-                let cost = |n: &Node| max_dist2(&p, n.ball.c) - n.ball.r2;
+                let p = &units[u as usize].pts;
+                let cost = |n: &Node| max_dist2(p, n.ball.c) - n.ball.r2;
                 let mut best = (cost(&group[g]), g);
                 for (h, n) in group.iter().enumerate() {
                     if h != g {
@@ -382,34 +375,52 @@ fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Vec<Vec
         cand.extend(rest);
     }
     let cb: Vec<([f64; 3], f64)> = cand.iter().map(|&k| ball(k)).collect();
+    // Squared distances from every candidate to every sample point, once: each greedy run
+    // then only compares them (lazy gains: a point covered is taken off every candidate's
+    // gain, so a run costs one pass over the table instead of one per pick).
+    let (np, nc) = (pos.len(), cb.len());
+    // Point-major: row i holds point i's squared distance to every candidate.
+    let d2: Vec<f64> = pos
+        .par_iter()
+        .flat_map_iter(|p| cb.iter().map(move |(c, _)| d2f(*p, *c)))
+        .collect();
     let greedy = |delta: f64| -> Option<Vec<usize>> {
-        let mut covered = vec![false; pos.len()];
-        let mut left = pos.len();
+        let reach: Vec<f64> = cb.iter().map(|(_, r)| (r + delta).powi(2)).collect();
+        let mut gain = vec![0u64; nc];
+        for (i, row) in d2.chunks_exact(nc).enumerate() {
+            for j in 0..nc {
+                if row[j] <= reach[j] {
+                    gain[j] += w[i];
+                }
+            }
+        }
+        let mut covered = vec![false; np];
+        let mut left = np;
         let mut picks = Vec::new();
         while left > 0 {
             if picks.len() == m {
                 return None;
             }
+            // The first candidate of the largest gain.
             let (mut best, mut bw) = (usize::MAX, 0u64);
-            for (j, (c, r)) in cb.iter().enumerate() {
-                let reach = (r + delta).powi(2);
-                let gain: u64 = (0..pos.len())
-                    .filter(|&i| !covered[i] && d2f(pos[i], *c) <= reach)
-                    .map(|i| w[i])
-                    .sum();
-                if gain > bw {
-                    bw = gain;
+            for (j, &g) in gain.iter().enumerate() {
+                if g > bw {
+                    bw = g;
                     best = j;
                 }
             }
             if best == usize::MAX {
                 return None;
             }
-            let (c, r) = cb[best];
-            for i in 0..pos.len() {
-                if !covered[i] && d2f(pos[i], c) <= (r + delta).powi(2) {
+            for (i, row) in d2.chunks_exact(nc).enumerate() {
+                if !covered[i] && row[best] <= reach[best] {
                     covered[i] = true;
                     left -= 1;
+                    for j in 0..nc {
+                        if row[j] <= reach[j] {
+                            gain[j] -= w[i];
+                        }
+                    }
                 }
             }
             picks.push(best);

@@ -11,30 +11,32 @@ use rayon::prelude::*;
 pub struct Unit {
     /// The leaf ball (holds the set).
     pub ball: FBall,
-    /// Voxels of the child's set that can be farthest from any centre: the two ends of every
-    /// row it holds (linear grid indices).
-    pub extremes: Vec<u32>,
+    /// Voxels of the set that can be farthest from any centre: the two ends of every row it
+    /// holds (voxel coordinates, converted once: every fit reads them).
+    pub pts: Vec<[i32; 3]>,
     /// Voxel count and coordinate sums of the set (for centroids).
     pub count: u64,
     pub sum: [i64; 3],
 }
 
-pub(super) fn coords(obj: &Objects, i: u32) -> [i64; 3] {
-    let i = i as usize;
-    let [x, y, _] = obj.dims;
-    [(i % x) as i64, ((i / x) % y) as i64, (i / (x * y)) as i64]
+/// A point's coordinates in i64.
+#[inline]
+pub(super) fn wide(p: [i32; 3]) -> [i64; 3] {
+    [p[0] as i64, p[1] as i64, p[2] as i64]
 }
 
 /// The leaf sets from each object voxel's leaf `cl` (leaf balls `balls`).
 pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
     let n = balls.len();
-    let parts: Vec<Vec<(u32, u32)>> = obj
+    let parts: Vec<Vec<(u32, [i32; 3])>> = obj
         .chunks()
         .into_par_iter()
         .map(|rows| {
-            let mut out = Vec::new();
+            let mut out: Vec<(u32, [i32; 3])> = Vec::new();
             let mut seen: Vec<(u32, u16, u16)> = Vec::new();
             for r in rows {
+                let (y, z) = obj.row_yz(r);
+                let (y, z) = (y as i32, z as i32);
                 seen.clear();
                 let range = obj.row(r);
                 for i in range.clone() {
@@ -44,11 +46,10 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
                         None => seen.push((c, x, x)),
                     }
                 }
-                let base = (r * obj.dims[0]) as u32;
                 for &(c, a, b) in &seen {
-                    out.push((c, base + a as u32));
+                    out.push((c, [a as i32, y, z]));
                     if b != a {
-                        out.push((c, base + b as u32));
+                        out.push((c, [b as i32, y, z]));
                     }
                 }
             }
@@ -59,14 +60,14 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
         .iter()
         .map(|&ball| Unit {
             ball,
-            extremes: Vec::new(),
+            pts: Vec::new(),
             count: 0,
             sum: [0; 3],
         })
         .collect();
     for p in parts {
-        for (c, i) in p {
-            units[c as usize].extremes.push(i);
+        for (c, q) in p {
+            units[c as usize].pts.push(q);
         }
     }
     // Counts and sums.
@@ -109,16 +110,16 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
 /// The voxels of a set that can be farthest from a centre, grouped by leaf set with each
 /// group's bounding ball (its leaf ball), so that a query skips the groups that cannot hold the
 /// farthest voxel. Exact.
-struct Far {
+struct Far<'a> {
     /// Leaf-set groups, farthest reach from `m` first: (reach, group).
     order: Vec<(f64, usize)>,
     /// A reference point (the set's centroid).
     m: [i64; 3],
-    pts: Vec<Vec<[i64; 3]>>,
+    pts: Vec<&'a [[i32; 3]]>,
 }
 
-impl Far {
-    fn new(obj: &Objects, units: &[Unit], kids: &[u32]) -> Far {
+impl<'a> Far<'a> {
+    fn new(units: &'a [Unit], kids: &[u32]) -> Far<'a> {
         let (mut n, mut s) = (0u64, [0i64; 3]);
         for &k in kids {
             n += units[k as usize].count;
@@ -141,16 +142,7 @@ impl Far {
         Far {
             order,
             m,
-            pts: kids
-                .iter()
-                .map(|&k| {
-                    units[k as usize]
-                        .extremes
-                        .iter()
-                        .map(|&i| coords(obj, i))
-                        .collect()
-                })
-                .collect(),
+            pts: kids.iter().map(|&k| &units[k as usize].pts[..]).collect(),
         }
     }
 
@@ -166,7 +158,8 @@ impl Far {
             if best.1 >= 0 && ub * ub <= best.1 as f64 {
                 break;
             }
-            for &p in &self.pts[g] {
+            for &p in self.pts[g] {
+                let p = wide(p);
                 let e = dist2(p, c);
                 if e > best.1 {
                     best = (p, e);
@@ -177,8 +170,8 @@ impl Far {
     }
 }
 
-pub(super) fn max_dist2(pts: &[[i64; 3]], c: [i64; 3]) -> i64 {
-    pts.iter().map(|&v| dist2(v, c)).max().unwrap_or(0)
+pub(super) fn max_dist2(pts: &[[i32; 3]], c: [i64; 3]) -> i64 {
+    pts.iter().map(|&v| dist2(wide(v), c)).max().unwrap_or(0)
 }
 
 /// Fits a sphere to the union of the leaf sets `kids`: the centre among a few candidates (and a
@@ -194,7 +187,7 @@ pub(super) fn fit_parent(
     search: bool,
 ) -> FBall {
     let d = obj.d;
-    let far = Far::new(obj, units, kids);
+    let far = Far::new(units, kids);
     let (mut n, mut s) = (0u64, [0i64; 3]);
     let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
     for &k in kids {
@@ -204,10 +197,10 @@ pub(super) fn fit_parent(
             s[a] += u.sum[a];
         }
     }
-    for p in far.pts.iter().flatten() {
+    for p in far.pts.iter().copied().flatten() {
         for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
+            lo[a] = lo[a].min(p[a] as i64);
+            hi[a] = hi[a].max(p[a] as i64);
         }
     }
     let mut cands = vec![start];
@@ -254,6 +247,7 @@ pub(super) fn fit_parent(
             (Q * scale as i64).max(1)
         };
         let mut evals = 0;
+        let mut seen = vec![best];
         let budget = if kids.len() > 8 { 24 } else { 12 };
         while step >= 1 && evals < budget {
             let mut moved = false;
@@ -261,7 +255,15 @@ pub(super) fn fit_parent(
                 for sgn in [-1i64, 1] {
                     let mut c = best.1.c;
                     c[a] += sgn * step;
-                    let e = eval(c);
+                    // The search steps back onto centres it has scored: score each once.
+                    let e = match seen.iter().find(|s| s.1.c == c) {
+                        Some(&s) => s,
+                        None => {
+                            let e = eval(c);
+                            seen.push(e);
+                            e
+                        }
+                    };
                     evals += 1;
                     if (e.0, e.1.r2) < (best.0, best.1.r2) {
                         best = e;
