@@ -227,18 +227,21 @@ pub(super) fn fit_parent(
     // Big balls are scored on a subset of rows (about 24 across): the score only picks the
     // centre; radii and the level's error stay exact.
     let rough = (((hi[0] - lo[0]).max(hi[1] - lo[1]).max(hi[2] - lo[2])) / 24).max(1);
-    let eval = |c: [i64; 3]| {
+    // Scores above `cap` (the best so far) stop early and read as u64::MAX: never chosen.
+    let eval = |c: [i64; 3], cap: u64| {
         let b = FBall {
             c,
             r2: far.farthest(c).1,
         };
-        (b.excess_sampled(obj, rough), b)
+        (b.excess_below(obj, rough, cap).unwrap_or(u64::MAX), b)
     };
-    let mut best = cands
-        .into_iter()
-        .map(eval)
-        .min_by_key(|(e, b)| (*e, b.r2))
-        .expect("candidates");
+    let mut best = (u64::MAX, FBall { c: start, r2: 0 });
+    for c in cands {
+        let e = eval(c, best.0);
+        if (e.0, e.1.r2) < (best.0, best.1.r2) || best.0 == u64::MAX {
+            best = e;
+        }
+    }
     if search {
         let mut step = if scale == 0 {
             // Scale from the set's extent: an eighth of its box.
@@ -259,7 +262,7 @@ pub(super) fn fit_parent(
                     let e = match seen.iter().find(|s| s.1.c == c) {
                         Some(&s) => s,
                         None => {
-                            let e = eval(c);
+                            let e = eval(c, best.0);
                             seen.push(e);
                             e
                         }

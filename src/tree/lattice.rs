@@ -87,23 +87,40 @@ impl FBall {
     /// The excess counted on every `st`-th row along y and z (times `st²`): an estimate for
     /// choosing centres (exact for `st = 1`).
     pub fn excess_sampled(&self, obj: &Objects, st: i64) -> u64 {
+        self.excess_below(obj, st, u64::MAX).expect("no bound")
+    }
+
+    /// [`excess_sampled`](Self::excess_sampled), or `None` as soon as it exceeds `cap` (the
+    /// count only grows row by row, so a centre worse than the best so far stops early).
+    pub fn excess_below(&self, obj: &Objects, st: i64, cap: u64) -> Option<u64> {
         let mut n = 0u64;
         let Some((z0, z1)) = self.z_span(obj.d) else {
-            return 0;
+            return Some(0);
         };
+        let w = if obj.d == 3 {
+            st * st
+        } else if obj.d == 2 {
+            st
+        } else {
+            1
+        } as u64;
+        let cap = cap / w;
         let zs = if obj.d == 3 { st } else { 1 };
         let ys = if obj.d >= 2 { st } else { 1 };
-        for z in (z0..=z1).filter(|z| z.rem_euclid(zs) == 0) {
+        for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
             let Some((y0, y1)) = self.y_span(obj.d, z) else {
                 continue;
             };
-            for y in (y0..=y1).filter(|y| y.rem_euclid(ys) == 0) {
+            for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
                 if let Some((x0, x1)) = self.x_span(y, z) {
                     n += (x1 - x0 + 1) as u64 - obj.count_in_row(y, z, x0, x1);
                 }
             }
+            if n > cap {
+                return None;
+            }
         }
-        n * (zs * ys) as u64
+        Some(n * w)
     }
 }
 
