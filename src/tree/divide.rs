@@ -559,30 +559,41 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
             .map(|(n, m)| {
                 // Several ways to cut the set; the one with the least excess wins.
                 // Levels of many spheres take the cheapest way only.
-                let mut tries: Vec<Vec<Node>> = Vec::new();
-                if m <= 64 && k <= FULL_EFFORT {
-                    tries.push(pieces(obj, units, n.clone(), m, true));
-                }
-                if k <= FULL_EFFORT {
-                    for g in cover_pieces(obj, units, &n, m) {
-                        tries.push(more_pieces(obj, units, g, m, false));
-                    }
-                }
-                tries.push(pieces(obj, units, n, m, false));
-                tries
-                    .into_iter()
+                // The ways run side by side (the coarse levels have few parents to share out).
+                let full = k <= FULL_EFFORT;
+                let ((gain, covers), worst) = rayon::join(
+                    || {
+                        rayon::join(
+                            || (m <= 64 && full).then(|| pieces(obj, units, n.clone(), m, true)),
+                            || {
+                                if full {
+                                    cover_pieces(obj, units, &n, m)
+                                        .into_par_iter()
+                                        .map(|g| more_pieces(obj, units, g, m, false))
+                                        .collect()
+                                } else {
+                                    Vec::new()
+                                }
+                            },
+                        )
+                    },
+                    || pieces(obj, units, n.clone(), m, false),
+                );
+                let tries: Vec<Vec<Node>> = gain.into_iter().chain(covers).chain([worst]).collect();
+                let scored: Vec<(u64, Vec<Node>)> = tries
+                    .into_par_iter()
                     .map(|mut g| {
                         g.sort_by_key(|n| n.units[0]);
-                        if k <= FULL_EFFORT {
+                        if full {
                             refine(obj, units, &mut g);
                         }
                         g.sort_by_key(|n| n.units[0]);
                         let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
                         (union_excess(obj, &balls), g)
                     })
-                    .min_by_key(|t| t.0)
-                    .expect("one way")
-                    .1
+                    .collect();
+                // The first way of the least excess, as in a sequential scan.
+                scored.into_iter().min_by_key(|t| t.0).expect("one way").1
             })
             .collect();
         alive = groups.into_iter().flatten().collect();
