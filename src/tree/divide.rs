@@ -53,14 +53,14 @@ fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) ->
         }
     });
     let single = (ids.len() == 1).then(|| units[ids[0] as usize].ball);
-    let ball = if let Some(b) = single.filter(|b| b.excess(obj) == 0) {
+    let (ball, own) = match single.filter(|b| b.excess(obj) == 0) {
         // A single leaf set: its leaf ball holds it and, being inscribed, adds no excess.
-        b
-    } else {
-        fit_parent(obj, units, &ids, start, 0, search)
+        Some(b) => (b, 0),
+        // The fit's own score (sampled rows on big sets): it only orders and shares out splits.
+        None => fit_parent(obj, units, &ids, start, 0, search),
     };
     Node {
-        own: ball.excess(obj),
+        own,
         ball,
         units: ids,
         anc,
@@ -551,6 +551,10 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
         let m = if out.is_empty() {
             vec![k]
         } else {
+            // Shares go by exact excess (the fits only estimated it on big sets).
+            alive
+                .par_iter_mut()
+                .for_each(|n| n.own = n.ball.excess(obj));
             allocate(&alive, k)
         };
         let groups: Vec<Vec<Node>> = alive

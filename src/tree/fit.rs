@@ -177,7 +177,8 @@ pub(super) fn max_dist2(pts: &[[i32; 3]], c: [i64; 3]) -> i64 {
 /// Fits a sphere to the union of the leaf sets `kids`: the centre among a few candidates (and a
 /// pattern search when `search`, first step `Q·scale`, or an eighth of the set's box when
 /// `scale` is 0) with the least excess of its own ball; the radius is the exact largest
-/// distance.
+/// distance. Also returns the ball's excess as scored (exact for small sets, sampled rows
+/// for large ones).
 pub(super) fn fit_parent(
     obj: &Objects,
     units: &[Unit],
@@ -185,7 +186,7 @@ pub(super) fn fit_parent(
     start: [i64; 3],
     scale: u64,
     search: bool,
-) -> FBall {
+) -> (FBall, u64) {
     let d = obj.d;
     let far = Far::new(units, kids);
     let (mut n, mut s) = (0u64, [0i64; 3]);
@@ -279,5 +280,5 @@ pub(super) fn fit_parent(
             }
         }
     }
-    best.1
+    (best.1, best.0)
 }
