@@ -237,7 +237,10 @@ pub(super) fn fit_parent(
         (b.excess_below(obj, rough, cap).unwrap_or(u64::MAX), b)
     };
     let mut best = (u64::MAX, FBall { c: start, r2: 0 });
-    for c in cands {
+    for (i, &c) in cands.iter().enumerate() {
+        if cands[..i].contains(&c) {
+            continue;
+        }
         let e = eval(c, best.0);
         if (e.0, e.1.r2) < (best.0, best.1.r2) || best.0 == u64::MAX {
             best = e;
