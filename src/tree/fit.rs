@@ -116,6 +116,8 @@ struct Far<'a> {
     /// A reference point (the set's centroid).
     m: [i64; 3],
     pts: Vec<&'a [[i32; 3]]>,
+    /// Each group's bounding ball: centre (1/Q voxel) and radius with a margin.
+    balls: Vec<([i64; 3], f64)>,
 }
 
 impl<'a> Far<'a> {
@@ -143,6 +145,13 @@ impl<'a> Far<'a> {
             order,
             m,
             pts: kids.iter().map(|&k| &units[k as usize].pts[..]).collect(),
+            balls: kids
+                .iter()
+                .map(|&k| {
+                    let b = units[k as usize].ball;
+                    (b.c, (b.r2.max(0) as f64).sqrt() + 1.0)
+                })
+                .collect(),
         }
     }
 
@@ -157,6 +166,15 @@ impl<'a> Far<'a> {
             let ub = reach + dm;
             if best.1 >= 0 && ub * ub <= best.1 as f64 {
                 break;
+            }
+            if best.1 >= 0 {
+                // This group's own bound: its ball's far side from `c`.
+                let (bc, br) = self.balls[g];
+                let dd: i64 = (0..3).map(|a| (bc[a] - c[a]).pow(2)).sum();
+                let u = (dd as f64).sqrt() + br;
+                if u * u <= best.1 as f64 {
+                    continue;
+                }
             }
             for &p in self.pts[g] {
                 let p = wide(p);
