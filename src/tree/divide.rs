@@ -79,7 +79,14 @@ fn d2f(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 /// The best split of a set in two, if it has two leaf sets or more.
-fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, u64)>> {
+/// With `search`, the halves' centres go through the pattern search; without, the halves are
+/// a cheaper estimate (refitted with the search when the split is taken).
+fn split(
+    obj: &Objects,
+    units: &[Unit],
+    node: &Node,
+    search: bool,
+) -> Option<Box<(Node, Node, u64)>> {
     let ids = &node.units;
     if ids.len() < 2 {
         return None;
@@ -163,12 +170,24 @@ fn split(obj: &Objects, units: &[Unit], node: &Node) -> Option<Box<(Node, Node, 
         na = ma;
         nb = mb;
     }
-    let (na, nb) = rayon::join(
-        || make(obj, units, na.units, node.anc, true),
-        || make(obj, units, nb.units, node.anc, true),
-    );
+    if !search {
+        return Some(Box::new((na, nb, pair_excess)));
+    }
+    let (na, nb) = searched(obj, units, na, nb);
     let pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     Some(Box::new((na, nb, pair_excess)))
+}
+
+/// The two halves of a split, refitted with the pattern search where they were not.
+fn searched(obj: &Objects, units: &[Unit], a: Node, b: Node) -> (Node, Node) {
+    let fit = |n: Node| {
+        if n.searched {
+            n
+        } else {
+            make(obj, units, n.units, n.anc, true)
+        }
+    };
+    rayon::join(|| fit(a), || fit(b))
 }
 
 /// Lattice points outside the object in the union of some spheres.
@@ -280,7 +299,7 @@ fn more_pieces(
     if by_gain {
         // The priority needs every candidate's split.
         start.par_iter_mut().filter(|n| !n.tried).for_each(|n| {
-            n.split = split(obj, units, n);
+            n.split = split(obj, units, n, !CHEAP_GAINS);
             n.tried = true;
         });
     }
@@ -309,18 +328,22 @@ fn more_pieces(
         let mut n = slots[i].take().expect("alive");
         if !n.tried {
             // Worst first: a piece's split is found only when it is its turn.
-            n.split = split(obj, units, &n);
+            n.split = split(obj, units, &n, true);
             n.tried = true;
         }
         let Some(pair) = n.split.take() else {
             slots[i] = Some(n);
             continue;
         };
-        let (mut a, mut b, _) = *pair;
+        let (a, b, _) = *pair;
+        let (mut a, mut b) = searched(obj, units, a, b);
         a.anc = n.anc;
         b.anc = n.anc;
         if by_gain {
-            let (sa, sb) = rayon::join(|| split(obj, units, &a), || split(obj, units, &b));
+            let (sa, sb) = rayon::join(
+                || split(obj, units, &a, !CHEAP_GAINS),
+                || split(obj, units, &b, !CHEAP_GAINS),
+            );
             a.split = sa;
             b.split = sb;
             a.tried = true;
@@ -537,6 +560,9 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     }
     m
 }
+
+/// Splits ranked by gain are first estimated without the pattern search.
+const CHEAP_GAINS: bool = true;
 
 /// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
 const FULL_EFFORT: usize = 1024;
