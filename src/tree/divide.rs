@@ -214,6 +214,8 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
     }
     // Small groups (the coarse levels) afford more rounds.
     let rounds = if group.len() <= 16 { 10 } else { 3 };
+    // The group's union excess, counted once and then carried from round to round.
+    let mut before: Option<u64> = None;
     for _ in 0..rounds {
         let owner: Vec<(u32, usize)> = group
             .iter()
@@ -247,8 +249,9 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
         if sets.iter().any(Vec::is_empty) {
             return;
         }
-        let balls: Vec<FBall> = group.iter().map(|n| n.ball).collect();
-        let before = union_excess(obj, &balls);
+        let prev = *before.get_or_insert_with(|| {
+            union_excess(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>())
+        });
         let fresh: Vec<Node> = sets
             .into_par_iter()
             .zip(group.par_iter())
@@ -270,9 +273,11 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
             })
             .collect();
         let balls: Vec<FBall> = fresh.iter().map(|n| n.ball).collect();
-        if union_excess(obj, &balls) >= before {
+        let after = union_excess(obj, &balls);
+        if after >= prev {
             return;
         }
+        before = Some(after);
         for (g, n) in group.iter_mut().zip(fresh) {
             *g = n;
         }
