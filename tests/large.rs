@@ -1,6 +1,6 @@
 //! Large volumes (run with `cargo test --test large -- --ignored`; minutes on lavapipe, ~8 GB):
 //! bunny-512 needs several storage bindings per buffer on lavapipe; the GPU tree must equal the
-//! CPU tree: the paper's extended tree (every kernel at scale) and a tight tree of 64 spheres
+//! CPU tree: the paper's extended tree (every kernel at scale) and a tight tree of 8 spheres
 //! (the leaves' medial axis and labels from the GPU, the fit on the host).
 use hdma::backend::CpuBackend;
 use hdma::gpu::GpuBackend;
@@ -21,7 +21,9 @@ fn bunny_512_tree_gpu_equals_cpu() {
             ..Default::default()
         },
         BuildOptions {
-            max_spheres: Some(64),
+            // The backend gives the leaves' medial axis and labels; the fit on the host is the
+            // same code on both, so its coarsest levels suffice.
+            max_spheres: Some(8),
             ..Default::default()
         },
     ] {
