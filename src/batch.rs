@@ -10,7 +10,8 @@
 //! current item is built, so one device stays busy.
 use crate::backend::Backend;
 use crate::error::{Error, Result};
-use crate::io::{read_grid, write_atomic, ReadOptions, EXTENSIONS};
+use crate::io::{read_grid, stage, ReadOptions, Staged, EXTENSIONS};
+use crate::provenance::{self, Identity, InputId};
 use crate::tree::{build, BuildOptions, BuildStats, SphereTree};
 use crate::volume::Grid;
 use serde::Serialize;
@@ -75,21 +76,85 @@ fn is_volume(p: &Path) -> bool {
         .unwrap_or(false)
 }
 
-fn walk(dir: &Path, out: &mut Vec<Source>) -> Result<()> {
+/// Folders already searched (device, inode), so that symlink loops end.
+type Seen = std::collections::HashSet<(u64, u64)>;
+
+fn dir_key(meta: &std::fs::Metadata) -> (u64, u64) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        (meta.dev(), meta.ino())
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = meta;
+        (0, 0)
+    }
+}
+
+fn walk(
+    dir: &Path,
+    out: &mut Vec<Source>,
+    seen: &mut Seen,
+    notes: &mut Vec<String>,
+    depth: usize,
+) -> Result<()> {
+    let meta = std::fs::metadata(dir).map_err(|e| Error::io(dir, e))?;
+    if !seen.insert(dir_key(&meta)) {
+        notes.push(format!(
+            "{}: skipped: a folder already searched (a symbolic link loop or a second path to it)",
+            dir.display()
+        ));
+        return Ok(());
+    }
+    if depth > 64 {
+        notes.push(format!(
+            "{}: skipped: folders nested more than 64 deep",
+            dir.display()
+        ));
+        return Ok(());
+    }
     let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok()).map(|e| e.path()).collect();
     entries.sort();
     for p in entries {
-        if p.is_dir() {
-            walk(&p, out)?;
+        let meta = match std::fs::metadata(&p) {
+            Ok(m) => m,
+            Err(e) => {
+                if classify(&p).is_some() || p.symlink_metadata().is_ok_and(|m| m.is_symlink()) {
+                    notes.push(format!("{}: skipped: {e}", p.display()));
+                }
+                continue;
+            }
+        };
+        if meta.is_dir() {
+            walk(&p, out, seen, notes, depth + 1)?;
         } else if let Some(s) = classify(&p) {
-            out.push(s);
+            if meta.is_file() {
+                out.push(s);
+            } else {
+                notes.push(format!(
+                    "{}: skipped: {}, not a regular file",
+                    p.display(),
+                    provenance::special_kind(&meta)
+                ));
+            }
         }
     }
     Ok(())
 }
 
-fn add_input(spec: &str, base: &Path, depth: usize, out: &mut Vec<Source>) -> Result<()> {
+/// The longest manifest read.
+const MAX_MANIFEST: u64 = 64 << 20;
+
+fn add_input(
+    spec: &str,
+    base: &Path,
+    depth: usize,
+    out: &mut Vec<Source>,
+    seen: &mut Seen,
+    notes: &mut Vec<String>,
+) -> Result<()> {
     if let Some(shape) = spec.strip_prefix("shape:") {
         out.push(Source::Shape(shape.to_string()));
         return Ok(());
@@ -97,8 +162,9 @@ fn add_input(spec: &str, base: &Path, depth: usize, out: &mut Vec<Source>) -> Re
     let p = base.join(spec);
     let meta = std::fs::metadata(&p).map_err(|e| Error::io(&p, e))?;
     if meta.is_dir() {
-        walk(&p, out)
+        walk(&p, out, seen, notes, 0)
     } else if let Some(s) = classify(&p) {
+        // Named explicitly: a FIFO or device fails as its item, with the reader's message.
         out.push(s);
         Ok(())
     } else {
@@ -106,34 +172,94 @@ fn add_input(spec: &str, base: &Path, depth: usize, out: &mut Vec<Source>) -> Re
         if depth > 8 {
             return Err(Error::format(&p, "manifests nested more than 8 deep"));
         }
-        let text = std::fs::read_to_string(&p)
+        let (f, meta) = provenance::open_regular(&p).map_err(|e| match e {
+            Error::Format { msg, .. } => {
+                Error::format(&p, format!("not a volume and not a text manifest: {msg}"))
+            }
+            e => e,
+        })?;
+        if meta.len() > MAX_MANIFEST {
+            return Err(Error::format(
+                &p,
+                format!(
+                    "not a volume, and too large for a manifest ({} bytes, at most {MAX_MANIFEST})",
+                    meta.len()
+                ),
+            ));
+        }
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut std::io::Read::take(f, MAX_MANIFEST), &mut text)
             .map_err(|e| Error::format(&p, format!("not a volume and not a text manifest: {e}")))?;
         let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
         for line in text.lines() {
             let line = line.split('#').next().unwrap_or("").trim();
             if !line.is_empty() {
-                add_input(line, &dir, depth + 1, out)?;
+                add_input(line, &dir, depth + 1, out, seen, notes)?;
             }
         }
         Ok(())
     }
 }
 
-/// FNV-1a, for stable short suffixes.
-fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf29ce484222325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x100000001b3)
-    })
+/// A file name's stem, losslessly: valid UTF-8 as it is (`%` as `%25`), every byte that is
+/// not UTF-8 as `%XX`. Two different names never give one stem.
+pub fn lossless_name(name: &std::ffi::OsStr) -> String {
+    let mut s = String::new();
+    for chunk in name.as_encoded_bytes().utf8_chunks() {
+        s.push_str(&chunk.valid().replace('%', "%25"));
+        for b in chunk.invalid() {
+            s.push_str(&format!("%{b:02X}"));
+        }
+    }
+    s
+}
+
+/// The 128-bit BLAKE3 suffix that tells same-named inputs apart (no collision in practice,
+/// unlike the 32-bit one it replaces).
+fn suffix(key: &[u8]) -> String {
+    let h = blake3::hash(key);
+    h.to_hex()[..32].to_string()
+}
+
+/// The path an input is known by: its canonical path (one file reached by several paths is
+/// one item), or the path as given when it cannot be resolved.
+fn canonical(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())
 }
 
 /// Expands `inputs` into the sorted, de-duplicated item list with unique output names.
 pub fn collect_items(inputs: &[String]) -> Result<Vec<Item>> {
+    Ok(collect_items_noted(inputs)?.0)
+}
+
+/// [`collect_items`], with notes on what was skipped while searching folders (symlink loops,
+/// FIFOs and devices with an input's extension, dangling links).
+pub fn collect_items_noted(inputs: &[String]) -> Result<(Vec<Item>, Vec<String>)> {
     let mut sources = Vec::new();
+    let mut seen = Seen::new();
+    let mut notes = Vec::new();
     for s in inputs {
-        add_input(s, Path::new(""), 0, &mut sources)?;
+        add_input(s, Path::new(""), 0, &mut sources, &mut seen, &mut notes)?;
     }
     sources.sort();
     sources.dedup();
+    // One file by several paths is one item (the first path in sorted order).
+    let key = |s: &Source| -> Vec<u8> {
+        match s {
+            Source::File(p) | Source::Mesh(p) | Source::Robot(p) => {
+                canonical(p).as_os_str().as_encoded_bytes().to_vec()
+            }
+            Source::Shape(x) => [b"shape:".as_slice(), x.as_bytes()].concat(),
+        }
+    };
+    let mut keys = std::collections::HashSet::new();
+    let sources: Vec<(Source, Vec<u8>)> = sources
+        .into_iter()
+        .filter_map(|s| {
+            let k = key(&s);
+            keys.insert(k.clone()).then_some((s, k))
+        })
+        .collect();
     if sources.is_empty() {
         return Err(Error::Invalid(format!(
             "{}: no inputs found (volumes .{}, meshes .{}, robots .urdf, shapes shape:NAME)",
@@ -145,24 +271,21 @@ pub fn collect_items(inputs: &[String]) -> Result<Vec<Item>> {
     let stem = |s: &Source| match s {
         Source::File(p) | Source::Mesh(p) | Source::Robot(p) => p
             .file_stem()
-            .map(|x| x.to_string_lossy().to_string())
+            .map(lossless_name)
             .unwrap_or_else(|| "input".into()),
         Source::Shape(s) => format!("shape-{}", s.replace([':', '/'], "-")),
     };
+    // Stems equal but for case share one output on case-insensitive file systems.
     let mut count: BTreeMap<String, usize> = BTreeMap::new();
-    for s in &sources {
-        *count.entry(stem(s)).or_default() += 1;
+    for (s, _) in &sources {
+        *count.entry(stem(s).to_lowercase()).or_default() += 1;
     }
-    Ok(sources
+    let items: Vec<Item> = sources
         .into_iter()
-        .map(|s| {
+        .map(|(s, key)| {
             let st = stem(&s);
-            let key = match &s {
-                Source::File(p) | Source::Mesh(p) | Source::Robot(p) => p.display().to_string(),
-                Source::Shape(x) => x.clone(),
-            };
-            let name = if count[&st] > 1 {
-                format!("{st}-{:08x}", fnv(&key) as u32)
+            let name = if count[&st.to_lowercase()] > 1 {
+                format!("{st}-{}", suffix(&key))
             } else {
                 st
             };
@@ -173,7 +296,45 @@ pub fn collect_items(inputs: &[String]) -> Result<Vec<Item>> {
             };
             Item { source: s, output }
         })
-        .collect())
+        .collect();
+    Ok((items, notes))
+}
+
+/// Every file name an item writes in the out-dir: its output, the extra formats, the sidecar.
+fn item_files(item: &Item, formats: &[crate::export::Format]) -> Vec<String> {
+    let out = Path::new(&item.output);
+    let mut v = vec![item.output.clone()];
+    if !matches!(item.source, Source::Robot(_)) {
+        v.extend(
+            extra_paths(out, formats)
+                .into_iter()
+                .map(|(_, p)| p.to_string_lossy().into_owned()),
+        );
+    }
+    v.push(provenance::sidecar_path(out).to_string_lossy().into_owned());
+    v
+}
+
+/// Refuses, before any work, two items that would write one file (compared without case, as
+/// a case-insensitive file system would), naming both inputs.
+pub fn check_names(items: &[Item], formats: &[crate::export::Format]) -> Result<()> {
+    let mut owner: std::collections::HashMap<String, (&Item, String)> = Default::default();
+    for it in items {
+        for f in item_files(it, formats) {
+            if let Some((other, g)) = owner.get(&f.to_lowercase()) {
+                if !std::ptr::eq(*other, it) {
+                    return Err(Error::Invalid(format!(
+                        "inputs {} and {} would both write {} (as {g} and {f}); rename one or run them into different --out-dir folders",
+                        other.label(),
+                        it.label(),
+                        g
+                    )));
+                }
+            }
+            owner.insert(f.to_lowercase(), (it, f));
+        }
+    }
+    Ok(())
 }
 
 /// Parses `I/N` (1 ≤ I ≤ N).
@@ -279,6 +440,9 @@ pub struct ItemReport {
     pub status: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Why it was built: "new", or what differs from the identity record of its outputs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub spheres_per_level: Vec<usize>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -294,6 +458,8 @@ pub enum Event<'a> {
     Start { total: usize, todo: usize },
     /// One item finished.
     Done(&'a ItemReport),
+    /// An item with outputs already there is built again, because `why`.
+    Rebuild { item: &'a Item, why: &'a str },
 }
 
 /// Whether `path` holds a complete tree (parses to the end, right format).
@@ -301,32 +467,161 @@ pub fn is_complete(path: &Path) -> bool {
     crate::verify::read_tree(path).is_ok()
 }
 
-/// Removes temporary files left in `dir` by killed processes (`.NAME.tmp.PID[.k]` whose PID no
-/// longer runs).
-fn clean_stale_temps(dir: &Path) {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return;
+/// Every option of `opts` that changes what `item` writes, by name, as text. `*_all` entries
+/// are the whole option structs, so that an option added later changes the record too.
+pub fn option_record(opts: &BatchOptions, item: &Item) -> BTreeMap<String, String> {
+    let b = &opts.build;
+    let x = &opts.extra;
+    let mut m = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        m.insert(k.to_string(), v);
     };
-    for e in rd.filter_map(|e| e.ok()) {
-        let name = e.file_name().to_string_lossy().to_string();
-        if !name.starts_with('.') {
-            continue;
+    let opt = |v: Option<usize>| v.map_or("none".to_string(), |n| n.to_string());
+    put("hdma_version", env!("CARGO_PKG_VERSION").into());
+    put("tree_format", "hdma-sphere-tree".into());
+    put("algorithm", format!("{:?}", b.algorithm).to_lowercase());
+    put("factor", b.factor.to_string());
+    put("border", format!("{:?}", b.border).to_lowercase());
+    put("nested", b.nested.to_string());
+    put("max_spheres", opt(b.max_spheres));
+    put("branch", b.branch.to_string());
+    put("dag", b.dag.to_string());
+    put("check_leaves", b.check_leaves.to_string());
+    put("build_all", format!("{b:?}"));
+    match &item.source {
+        Source::File(_) => {
+            put("threshold", opts.threshold.to_string());
+            put("raw_dims", format!("{:?}", opts.read.raw_dims));
+            put("raw_bytes", opt(opts.read.raw_bytes));
         }
-        let Some(pos) = name.rfind(".tmp.") else {
-            continue;
-        };
-        let pid: String = name[pos + 5..]
-            .chars()
-            .take_while(|c| c.is_ascii_digit())
-            .collect();
-        let Ok(pid) = pid.parse::<u32>() else {
-            continue;
-        };
-        let alive = pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists();
-        if !alive {
-            let _ = std::fs::remove_file(e.path());
+        Source::Mesh(_) => {
+            put("resolution", x.voxelize.resolution.to_string());
+            put("mesh_voxel_size", format!("{:?}", x.voxelize.voxel_size));
+            put("conservative", x.voxelize.conservative.to_string());
+            put("centre_only", x.centre_only.to_string());
+            put("voxelize_all", format!("{:?}", x.voxelize));
         }
+        Source::Robot(_) => {
+            let r = crate::robot::RobotOptions {
+                build: b.clone(),
+                force: false,
+                ..x.robot.clone()
+            };
+            put("robot_all", format!("{r:?}"));
+        }
+        Source::Shape(_) => {}
     }
+    if !matches!(item.source, Source::Robot(_)) {
+        let mut f: Vec<String> = x.formats.iter().map(|f| format!("{f:?}")).collect();
+        f.sort();
+        f.dedup();
+        put("formats", f.join(","));
+        put("sph_branch", opt(x.branch));
+        put("sph_levels", opt(x.sph_levels));
+        put("obj_detail", x.obj_detail.to_string());
+        put("voxel_size", format!("{:?}", x.voxel_size));
+        put(
+            "exports_all",
+            format!(
+                "{:?}",
+                (
+                    &x.formats,
+                    x.max_spheres,
+                    x.branch,
+                    x.sph_levels,
+                    x.obj_detail,
+                    x.voxel_size
+                )
+            ),
+        );
+    }
+    m
+}
+
+/// The identity of `item`'s input now (a file's content is hashed).
+pub fn input_identity(item: &Item) -> Result<InputId> {
+    match &item.source {
+        Source::File(p) => provenance::file_id("file", p),
+        Source::Mesh(p) => provenance::file_id("mesh", p),
+        Source::Robot(p) => provenance::file_id("robot", p),
+        Source::Shape(s) => Ok(InputId {
+            kind: "shape".into(),
+            name: s.clone(),
+            size: None,
+            mtime_ns: None,
+            blake3: None,
+        }),
+    }
+}
+
+/// The out-dir names of the files an item writes, sidecar excluded.
+fn output_names(item: &Item, formats: &[crate::export::Format]) -> Vec<String> {
+    let mut v = item_files(item, formats);
+    v.pop();
+    v
+}
+
+/// Why `item` must be built (`None`: its outputs are complete, and were built from this
+/// input with these options).
+fn why_build(item: &Item, opts: &BatchOptions) -> Option<String> {
+    let out = opts.out_dir.join(&item.output);
+    let side = provenance::sidecar_path(&out);
+    let names = output_names(item, &opts.extra.formats);
+    if names
+        .iter()
+        .all(|n| opts.out_dir.join(n).symlink_metadata().is_err())
+    {
+        return Some("new".into());
+    }
+    let Some(old) = provenance::read_sidecar(&side) else {
+        return Some(format!(
+            "no identity record {} (built by an older hdma or not by a batch)",
+            side.file_name().unwrap_or_default().to_string_lossy()
+        ));
+    };
+    let input = match input_identity(item) {
+        Ok(i) => i,
+        // The build reports the input's problem.
+        Err(e) => return Some(format!("the input cannot be read: {e}")),
+    };
+    let hashes: BTreeMap<String, Option<String>> = names
+        .iter()
+        .map(|n| (n.clone(), provenance::output_hash(&opts.out_dir.join(n))))
+        .collect();
+    if let Some(why) = provenance::why_rebuild(&old, &input, &option_record(opts, item), &hashes) {
+        return Some(why);
+    }
+    // The JSON must still be a complete tree.
+    if !matches!(item.source, Source::Robot(_)) && !is_complete(&out) {
+        return Some(format!("{} is not a complete tree", item.output));
+    }
+    None
+}
+
+/// Writes the sidecar of a built item: its input identity, options and output hashes.
+fn write_sidecar(item: &Item, opts: &BatchOptions, input: InputId) -> Result<()> {
+    let out = opts.out_dir.join(&item.output);
+    let mut outputs = BTreeMap::new();
+    for n in output_names(item, &opts.extra.formats) {
+        let p = opts.out_dir.join(&n);
+        let h = provenance::output_hash(&p)
+            .ok_or_else(|| Error::format(&p, "missing right after it was written"))?;
+        outputs.insert(n, h);
+    }
+    let id = Identity {
+        format: provenance::FORMAT.into(),
+        version: provenance::VERSION,
+        input,
+        options: option_record(opts, item),
+        outputs,
+    };
+    let side = provenance::sidecar_path(&out);
+    let text = provenance::to_json(&id);
+    stage(&side, |w| {
+        w.write_all(text.as_bytes())
+            .map_err(|e| Error::io(&side, e))
+    })?
+    .commit()
 }
 
 /// An input read ahead of the device.
@@ -341,7 +636,13 @@ enum Loaded {
     Robot(PathBuf),
 }
 
-fn load(item: &Item, opts: &BatchOptions) -> Result<Loaded> {
+fn load(item: &Item, opts: &BatchOptions) -> Result<(Loaded, InputId)> {
+    // The identity is taken just before the read, so it records what was built.
+    let id = input_identity(item)?;
+    Ok((load_input(item, opts)?, id))
+}
+
+fn load_input(item: &Item, opts: &BatchOptions) -> Result<Loaded> {
     match &item.source {
         Source::File(p) => Ok(Loaded::Grid(
             read_grid(p, &opts.read, opts.threshold)?,
@@ -364,13 +665,15 @@ fn load(item: &Item, opts: &BatchOptions) -> Result<Loaded> {
     }
 }
 
-/// Writes the formats beyond the JSON for the tree written at `out`.
-fn write_extras(
+/// Stages (writes to temporary files, not yet in place) the formats beyond the JSON for the
+/// tree written at `out`.
+fn stage_extras(
     tree: &SphereTree,
     out: &Path,
     world: Option<&crate::export::World>,
     extra: &BatchExtras,
-) -> Result<()> {
+) -> Result<Vec<Staged>> {
+    let mut staged = Vec::new();
     use crate::export::{self, Format};
     let w = match world {
         Some(w) => *w,
@@ -395,7 +698,7 @@ fn write_extras(
                     extra.sph_levels.unwrap_or(export::sph::DEFAULT_LEVELS),
                 )
                 .map_err(|e| Error::format(&p, e.to_string()))?;
-                write_atomic(&p, true, |wr| export::sph::write_sph(wr, &p, &t))?;
+                staged.push(stage(&p, |wr| export::sph::write_sph(wr, &p, &t))?);
             }
             Format::Flat | Format::Urdf | Format::Obj => {
                 if f == Format::Urdf && world.is_none() && extra.voxel_size.is_none() {
@@ -407,15 +710,43 @@ fn write_extras(
                 let level = export::choose_level(tree, extra.max_spheres)
                     .map_err(|e| Error::format(&p, e.to_string()))?;
                 let spheres = export::level_spheres(tree, level, &w)?;
-                write_atomic(&p, true, |wr| match f {
+                staged.push(stage(&p, |wr| match f {
                     Format::Flat => export::flat::write_flat(wr, &p, &spheres),
                     Format::Urdf => export::urdf::write_urdf(wr, &p, &name, &spheres),
                     _ => export::obj::write_obj_detail(wr, &p, &spheres, extra.obj_detail),
-                })?;
+                })?);
             }
         }
     }
-    Ok(())
+    Ok(staged)
+}
+
+/// Writes every file of a built item all or nothing: each format to its temporary file first
+/// (any failure removes them all and leaves the previous outputs as they were), then the old
+/// identity record goes, the files are renamed into place (the JSON last) and the new record
+/// is written. A kill part-way leaves no record, so the resume rebuilds the item whole.
+fn write_item(
+    item: &Item,
+    tree: &SphereTree,
+    world: Option<&crate::export::World>,
+    opts: &BatchOptions,
+    input: InputId,
+) -> Result<()> {
+    let out = opts.out_dir.join(&item.output);
+    let mut staged = stage_extras(tree, &out, world, &opts.extra)?;
+    staged.push(stage(&out, |w| {
+        crate::export::write_tree_json(w, &out, tree, world)
+    })?);
+    let side = provenance::sidecar_path(&out);
+    match std::fs::remove_file(&side) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(Error::io(&side, e)),
+    }
+    for st in staged {
+        st.commit()?;
+    }
+    write_sidecar(item, opts, input)
 }
 
 fn report_built(item: &Item, tree: &SphereTree, st: &BuildStats, read_s: f64) -> ItemReport {
@@ -432,6 +763,7 @@ fn report_built(item: &Item, tree: &SphereTree, st: &BuildStats, read_s: f64) ->
         output: item.output.clone(),
         status: "built",
         error: None,
+        reason: None,
         spheres_per_level: tree.levels.iter().map(|l| l.spheres.len()).collect(),
         error_percent_per_level: tree.levels.iter().map(|l| l.error_percent).collect(),
         seconds,
@@ -444,6 +776,7 @@ fn report_failed(item: &Item, e: &dyn std::fmt::Display) -> ItemReport {
         output: item.output.clone(),
         status: "failed",
         error: Some(e.to_string()),
+        reason: None,
         spheres_per_level: vec![],
         error_percent_per_level: vec![],
         seconds: BTreeMap::new(),
@@ -458,8 +791,13 @@ pub fn run_batch<B: Backend>(
     opts: &BatchOptions,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<Vec<ItemReport>> {
+    check_names(items, &opts.extra.formats)?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| Error::io(&opts.out_dir, e))?;
-    clean_stale_temps(&opts.out_dir);
+    let ours: std::collections::HashSet<String> = items
+        .iter()
+        .flat_map(|it| item_files(it, &opts.extra.formats))
+        .collect();
+    crate::io::atomic::clean_stale_temps(&opts.out_dir, &ours, crate::io::atomic::TEMP_GRACE);
     let summary_path = opts.out_dir.join(&opts.summary);
     let mut summary = std::fs::OpenOptions::new()
         .create(true)
@@ -467,40 +805,40 @@ pub fn run_batch<B: Backend>(
         .open(&summary_path)
         .map_err(|e| Error::io(&summary_path, e))?;
 
-    let complete = |it: &Item| -> bool {
-        let out = opts.out_dir.join(&it.output);
-        match &it.source {
-            // The folder is renamed into place whole: there means complete.
-            Source::Robot(p) => {
-                let stem = p
-                    .file_stem()
-                    .map(|s| crate::export::sanitize_name(&s.to_string_lossy()))
-                    .unwrap_or_default();
-                out.join(format!("{stem}.urdf")).is_file()
+    let reasons: Vec<Option<String>> = items
+        .iter()
+        .map(|it| {
+            if opts.force {
+                Some("--force".to_string())
+            } else {
+                why_build(it, opts)
             }
-            _ => {
-                is_complete(&out)
-                    && extra_paths(&out, &opts.extra.formats)
-                        .iter()
-                        .all(|(_, p)| p.is_file())
-            }
-        }
-    };
-    let todo: Vec<usize> = (0..items.len())
-        .filter(|&i| opts.force || !complete(&items[i]))
+        })
         .collect();
+    let todo: Vec<usize> = (0..items.len()).filter(|&i| reasons[i].is_some()).collect();
     let mut needed = vec![false; items.len()];
     todo.iter().for_each(|&i| needed[i] = true);
     on_event(Event::Start {
         total: items.len(),
         todo: todo.len(),
     });
+    for &i in &todo {
+        if let Some(why) = reasons[i].as_deref().filter(|w| *w != "new") {
+            on_event(Event::Rebuild {
+                item: &items[i],
+                why,
+            });
+        }
+    }
     let mut reports: Vec<Option<ItemReport>> = vec![None; items.len()];
-    let mut emit = |rep: ItemReport,
+    let mut emit = |mut rep: ItemReport,
                     reports: &mut Vec<Option<ItemReport>>,
                     idx: usize,
                     on_event: &mut dyn FnMut(Event)|
      -> Result<()> {
+        if rep.status != "skipped" {
+            rep.reason = reasons[idx].clone();
+        }
         let mut line =
             serde_json::to_string(&rep).map_err(|e| Error::format(&summary_path, e.to_string()))?;
         line.push('\n');
@@ -518,6 +856,7 @@ pub fn run_batch<B: Backend>(
                 output: item.output.clone(),
                 status: "skipped",
                 error: None,
+                reason: None,
                 spheres_per_level: vec![],
                 error_percent_per_level: vec![],
                 seconds: BTreeMap::new(),
@@ -528,7 +867,8 @@ pub fn run_batch<B: Backend>(
 
     std::thread::scope(|scope| -> Result<()> {
         // Reader: inputs ahead of the device.
-        let (load_tx, load_rx) = sync_channel::<(usize, Result<Loaded>, f64)>(opts.prefetch.max(1));
+        let (load_tx, load_rx) =
+            sync_channel::<(usize, Result<(Loaded, InputId)>, f64)>(opts.prefetch.clamp(1, 64));
         let todo_r = &todo;
         scope.spawn(move || {
             for &i in todo_r {
@@ -540,19 +880,18 @@ pub fn run_batch<B: Backend>(
             }
         });
         // Writer: trees to files, behind the device.
-        let (write_tx, write_rx) =
-            sync_channel::<(usize, SphereTree, Option<crate::export::World>, ItemReport)>(2);
+        let (write_tx, write_rx) = sync_channel::<(
+            usize,
+            SphereTree,
+            Option<crate::export::World>,
+            ItemReport,
+            InputId,
+        )>(2);
         let (done_tx, done_rx) = std::sync::mpsc::channel::<(usize, ItemReport)>();
         scope.spawn(move || {
-            for (i, tree, world, mut rep) in write_rx {
-                let out = opts.out_dir.join(&items[i].output);
+            for (i, tree, world, mut rep, id) in write_rx {
                 let t = Instant::now();
-                // The extra formats first: the JSON (what resume checks) comes last.
-                let r = write_extras(&tree, &out, world.as_ref(), &opts.extra).and_then(|()| {
-                    write_atomic(&out, true, |w| {
-                        crate::export::write_tree_json(w, &out, &tree, world.as_ref())
-                    })
-                });
+                let r = write_item(&items[i], &tree, world.as_ref(), opts, id);
                 let rep = match r {
                     Ok(()) => {
                         rep.seconds.insert("write", t.elapsed().as_secs_f64());
@@ -568,7 +907,7 @@ pub fn run_batch<B: Backend>(
         for (i, loaded, read_s) in load_rx {
             let item = &items[i];
             match loaded {
-                Ok(Loaded::Robot(p)) => {
+                Ok((Loaded::Robot(p), id)) => {
                     let t = Instant::now();
                     let ro = crate::robot::RobotOptions {
                         build: opts.build.clone(),
@@ -576,8 +915,11 @@ pub fn run_batch<B: Backend>(
                         ..opts.extra.robot.clone()
                     };
                     let out = opts.out_dir.join(&item.output);
+                    let _ = std::fs::remove_file(provenance::sidecar_path(&out));
                     let rep =
-                        match crate::robot::spherize_robot(backend, &p, &out, &ro, &mut |_| {}) {
+                        match crate::robot::spherize_robot(backend, &p, &out, &ro, &mut |_| {})
+                            .and_then(|r| write_sidecar(item, opts, id).map(|()| r))
+                        {
                             Ok(r) => {
                                 let mut seconds = BTreeMap::new();
                                 seconds.insert("build", t.elapsed().as_secs_f64());
@@ -586,6 +928,7 @@ pub fn run_batch<B: Backend>(
                                     output: item.output.clone(),
                                     status: "built",
                                     error: None,
+                                    reason: None,
                                     spheres_per_level: r.links.iter().map(|l| l.spheres).collect(),
                                     error_percent_per_level: vec![],
                                     seconds,
@@ -595,7 +938,7 @@ pub fn run_batch<B: Backend>(
                         };
                     emit(rep, &mut reports, i, on_event)?;
                 }
-                Ok(Loaded::Grid(g, world, surface)) => {
+                Ok((Loaded::Grid(g, world, surface), id)) => {
                     let res =
                         build(backend, &g, &opts.build, &mut |_| {}).and_then(|(mut tree, st)| {
                             if let Some(s) = &surface {
@@ -607,7 +950,7 @@ pub fn run_batch<B: Backend>(
                     match res {
                         Ok((tree, st)) => {
                             let rep = report_built(item, &tree, &st, read_s);
-                            write_tx.send((i, tree, world, rep)).map_err(|_| {
+                            write_tx.send((i, tree, world, rep, id)).map_err(|_| {
                                 Error::Invalid("internal: the writer thread stopped".into())
                             })?;
                         }

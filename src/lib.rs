@@ -11,6 +11,7 @@ pub mod io;
 pub mod layout;
 pub mod limits;
 pub mod mesh;
+pub mod provenance;
 pub mod render;
 pub mod robot;
 pub mod shapes;

@@ -9,6 +9,9 @@ use hdma::volume::{coords, Grid};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The most inputs `batch --jobs` reads ahead of the device.
+const MAX_JOBS: usize = 64;
+
 /// The built-in object used when no input is given.
 const DEFAULT_SHAPE: &str = "balls:96";
 
@@ -588,7 +591,13 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             jobs,
             extra,
         } => {
-            let mut items = hdma::batch::collect_items(inputs)?;
+            if *jobs == 0 || *jobs > MAX_JOBS {
+                bail!("--jobs {jobs}: give 1 to {MAX_JOBS} inputs to read ahead");
+            }
+            let (mut items, notes) = hdma::batch::collect_items_noted(inputs)?;
+            for n in &notes {
+                eprintln!("hdma batch: note: {n}");
+            }
             let mut summary = "summary.jsonl".to_string();
             if let Some(s) = shard {
                 let (i, n) = hdma::batch::parse_shard(s)?;
@@ -619,6 +628,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                         "hdma batch: {t} items, {n} to build, {} already done",
                         t - n
                     );
+                }
+                hdma::batch::Event::Rebuild { item, why } => {
+                    eprintln!("hdma batch: rebuilding {}: {why}", item.label());
                 }
                 hdma::batch::Event::Done(rep) => {
                     if rep.status == "skipped" {

@@ -76,7 +76,7 @@ impl Report {
 
 /// Reads a tree file written by `hdma build`.
 pub fn read_tree(path: &Path) -> Result<SphereTree> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     parse_tree(path, &bytes)
 }
 

@@ -268,3 +268,371 @@ fn bad_shard_and_missing_input_are_errors() {
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("/nonexistent/x.vol"));
 }
+
+fn stderr_of(r: &Output) -> String {
+    String::from_utf8_lossy(&r.stderr).into_owned()
+}
+
+fn stdout_of(r: &Output) -> String {
+    String::from_utf8_lossy(&r.stdout).into_owned()
+}
+
+/// Issue 13, batch identity: a rerun skips only what was built from the same bytes with the
+/// same options; a changed option, changed input bytes (even with the old size and mtime) or
+/// a changed output is rebuilt, and the reason is printed. A user's file that looks like a
+/// temporary is left alone.
+#[test]
+fn resume_rebuilds_what_changed_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("cat.vol");
+    // An 8³ Version 2 volume: a 4³ cube and one more voxel (flipped below).
+    let mut body = vec![0u8; 512];
+    for z in 2..6 {
+        for y in 2..6 {
+            for x in 2..6 {
+                body[x + 8 * y + 64 * z] = 9;
+            }
+        }
+    }
+    body[6 + 8 * 3 + 64 * 3] = 9;
+    let mut vol = b"X: 8\nY: 8\nZ: 8\nVersion: 2\n.\n".to_vec();
+    vol.extend_from_slice(&body);
+    std::fs::write(&input, &vol).unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let thesis = out.join(".thesis.tmp.2024-draft.tex");
+    std::fs::write(&thesis, b"my thesis").unwrap();
+    let run = |extra: &[&str]| {
+        let mut a = vec![
+            "batch",
+            input.to_str().unwrap(),
+            "shape:ball:8",
+            "--out-dir",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+        ];
+        a.extend_from_slice(extra);
+        let r = hdma(&a);
+        assert!(r.status.success(), "{}", stderr_of(&r));
+        r
+    };
+    let r = run(&[]);
+    assert!(
+        stdout_of(&r).contains("2 built, 0 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert!(out.join("cat.json.hdma-id").is_file());
+    let first = outputs(&out);
+    let r = run(&[]);
+    assert!(
+        stdout_of(&r).contains("0 built, 2 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert_eq!(outputs(&out), first);
+
+    // Every tree-changing option is part of the identity.
+    let r = run(&["--algorithm", "reversible", "--factor", "3"]);
+    assert!(
+        stdout_of(&r).contains("2 built, 0 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    let e = stderr_of(&r);
+    assert!(
+        e.contains("options changed: algorithm tight -> reversible, factor 2 -> 3"),
+        "{e}"
+    );
+    let t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cat.json")).unwrap()).unwrap();
+    assert_eq!(t["algorithm"], "reversible");
+    let r = run(&["--algorithm", "reversible", "--factor", "3"]);
+    assert!(
+        stdout_of(&r).contains("0 built, 2 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    let r = run(&[
+        "--algorithm",
+        "reversible",
+        "--factor",
+        "3",
+        "--threshold",
+        "7",
+    ]);
+    assert!(
+        stdout_of(&r).contains("1 built, 1 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert!(
+        stderr_of(&r).contains("threshold 0 -> 7"),
+        "{}",
+        stderr_of(&r)
+    );
+
+    // Changed input bytes, same size and mtime: rebuilt (the content hash decides).
+    let f = std::fs::File::options().write(true).open(&input).unwrap();
+    let mtime = f.metadata().unwrap().modified().unwrap();
+    let mut bytes = std::fs::read(&input).unwrap();
+    let at = bytes.len() - 512 + 6 + 8 * 3 + 64 * 3;
+    bytes[at] = 0;
+    std::fs::write(&input, &bytes).unwrap();
+    f.set_modified(mtime).unwrap();
+    drop(f);
+    let r = run(&[
+        "--algorithm",
+        "reversible",
+        "--factor",
+        "3",
+        "--threshold",
+        "7",
+    ]);
+    assert!(
+        stdout_of(&r).contains("1 built, 1 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert!(
+        stderr_of(&r).contains("the input's content changed"),
+        "{}",
+        stderr_of(&r)
+    );
+    let s = summary_lines(&out.join("summary.jsonl"));
+    let last = s.iter().rev().find(|l| l["status"] == "built").unwrap();
+    assert_eq!(last["reason"], "the input's content changed");
+
+    // A changed output is rebuilt.
+    let mut t = std::fs::read(out.join("shape-ball-8.json")).unwrap();
+    t.push(b' ');
+    std::fs::write(out.join("shape-ball-8.json"), &t).unwrap();
+    let r = run(&[
+        "--algorithm",
+        "reversible",
+        "--factor",
+        "3",
+        "--threshold",
+        "7",
+    ]);
+    assert!(
+        stdout_of(&r).contains("1 built, 1 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert!(
+        stderr_of(&r).contains("shape-ball-8.json changed since it was built"),
+        "{}",
+        stderr_of(&r)
+    );
+    assert_eq!(std::fs::read(&thesis).unwrap(), b"my thesis");
+    assert!(temps(&out).iter().all(|t| t.starts_with(".thesis")));
+}
+
+/// Issue 13, output names: non-UTF-8 names stay apart, same-named inputs in different
+/// folders get distinct 128-bit suffixes, one file by several paths is one item, and two
+/// inputs that would still write one file are refused naming both.
+#[test]
+fn output_names_never_collide() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let a = d.join(std::ffi::OsStr::from_bytes(b"caf\xe9.vol"));
+    let b = d.join(std::ffi::OsStr::from_bytes(b"caf\xe8.vol"));
+    for p in [&a, &b] {
+        std::fs::write(p, b"").unwrap();
+    }
+    std::fs::create_dir_all(d.join("s1")).unwrap();
+    std::fs::create_dir_all(d.join("s2")).unwrap();
+    std::fs::write(d.join("s1/x.vol"), b"").unwrap();
+    std::fs::write(d.join("s2/x.vol"), b"").unwrap();
+    std::fs::write(d.join("s2/X.vol"), b"").unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    // The folder holds everything once; s1/x.vol comes again by two more paths.
+    let inputs = vec![s(d), s(&d.join("s1/x.vol")), s(&d.join("s2/../s1/x.vol"))];
+    let items = hdma::batch::collect_items(&inputs).unwrap();
+    let names: Vec<&str> = items.iter().map(|i| i.output.as_str()).collect();
+    assert_eq!(items.len(), 5, "{names:?}");
+    let mut uniq: Vec<String> = names.iter().map(|n| n.to_lowercase()).collect();
+    uniq.sort();
+    uniq.dedup();
+    assert_eq!(uniq.len(), 5, "{names:?}");
+    assert!(
+        names.contains(&"caf%E9.json") && names.contains(&"caf%E8.json"),
+        "{names:?}"
+    );
+    for n in names.iter().filter(|n| n.to_lowercase().starts_with("x-")) {
+        assert_eq!(n.len(), "x-.json".len() + 32, "{n}");
+    }
+    hdma::batch::check_names(&items, &[]).unwrap();
+
+    // Still ambiguous: refused before any work, naming both.
+    std::fs::write(d.join("y.vol"), b"").unwrap();
+    std::fs::write(d.join("y.json.urdf"), b"").unwrap();
+    let items =
+        hdma::batch::collect_items(&[s(&d.join("y.vol")), s(&d.join("y.json.urdf"))]).unwrap();
+    let e = hdma::batch::check_names(&items, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("y.vol") && e.contains("y.json.urdf") && e.contains("would both write y.json"),
+        "{e}"
+    );
+    let out = d.join("o");
+    let r = hdma(&[
+        "batch",
+        &s(&d.join("y.vol")),
+        &s(&d.join("y.json.urdf")),
+        "--out-dir",
+        &s(&out),
+        "--backend",
+        "cpu",
+    ]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr_of(&r));
+    assert!(
+        stderr_of(&r).contains("would both write y.json"),
+        "{}",
+        stderr_of(&r)
+    );
+    assert!(
+        !out.exists(),
+        "nothing is created before the names are checked"
+    );
+}
+
+/// Issue 13, temporaries: cleanup removes exactly hdma's own abandoned temporaries (this
+/// host and PID namespace with a dead PID, or untouched past the grace period), never a
+/// user's look-alike, a live one, or one of a name the batch does not write.
+#[test]
+fn cleanup_removes_only_abandoned_own_temporaries() {
+    use hdma::io::atomic::{clean_stale_temps, temp_owner, TEMP_GRACE};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (host, ns, me) = temp_owner();
+    let mut dead = Command::new("true").spawn().unwrap();
+    let dead_pid = dead.id();
+    dead.wait().unwrap();
+    let tok = "0123456789abcdef";
+    let old = std::time::SystemTime::now() - TEMP_GRACE - Duration::from_secs(60);
+    let cases: Vec<(String, bool, bool)> = vec![
+        // (name, made old, removed?)
+        (".thesis.tmp.2024-draft.tex".into(), true, false),
+        (".a.json.tmp.99999".into(), true, false),
+        (
+            format!(".a.json.hdma-tmp.{host}.{ns}.{dead_pid}.{tok}"),
+            false,
+            true,
+        ),
+        (
+            format!(".a.json.hdma-tmp.{host}.{ns}.{me}.{tok}"),
+            true,
+            false,
+        ),
+        (
+            format!(".a.json.hdma-tmp.{host}.{ns}.1.{tok}"),
+            false,
+            false,
+        ),
+        (
+            format!(".a.json.hdma-tmp.othernode.{ns}.{dead_pid}.{tok}"),
+            false,
+            false,
+        ),
+        (
+            format!(".a.json.hdma-tmp.othernode.{ns}.{dead_pid}.{tok}x"),
+            true,
+            false,
+        ),
+        (format!(".a.json.hdma-tmp.othernode.77.5.{tok}"), true, true),
+        (
+            format!(".a.sph.hdma-tmp.{host}.{ns}.{dead_pid}.{tok}"),
+            false,
+            true,
+        ),
+        (
+            format!(".b.json.hdma-tmp.{host}.{ns}.{dead_pid}.{tok}"),
+            false,
+            false,
+        ),
+        (
+            format!("a.json.hdma-tmp.{host}.{ns}.{dead_pid}.{tok}"),
+            false,
+            false,
+        ),
+    ];
+    for (n, make_old, _) in &cases {
+        let f = std::fs::File::create(d.join(n)).unwrap();
+        if *make_old {
+            f.set_modified(old).unwrap();
+        }
+    }
+    let ours = ["a.json".to_string(), "a.sph".to_string()].into();
+    clean_stale_temps(d, &ours, TEMP_GRACE);
+    for (n, _, removed) in &cases {
+        assert_eq!(!d.join(n).exists(), *removed, "{n}");
+    }
+}
+
+/// Issue 13, special files and arguments: a symlink loop and a FIFO with a volume's
+/// extension inside a searched folder are skipped with a note (nothing hangs); an absurd
+/// --jobs is refused before any work.
+#[test]
+fn folders_with_loops_and_fifos_and_absurd_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let inp = d.join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    std::os::unix::fs::symlink(&inp, inp.join("loop")).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", inp.join("zero.vol")).unwrap();
+    let fifo = inp.join("pipe.vol");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+    std::fs::copy(data("dgtal/cat10.vol"), inp.join("cat.vol")).unwrap();
+    let out = d.join("out");
+    let t = Instant::now();
+    let r = hdma(&[
+        "batch",
+        inp.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(t.elapsed() < Duration::from_secs(30));
+    assert!(r.status.success(), "{}", stderr_of(&r));
+    let e = stderr_of(&r);
+    assert!(
+        e.contains("loop: skipped: a folder already searched"),
+        "{e}"
+    );
+    assert!(
+        e.contains("pipe.vol: skipped: a FIFO, not a regular file"),
+        "{e}"
+    );
+    assert!(
+        e.contains("zero.vol: skipped: a character device, not a regular file"),
+        "{e}"
+    );
+    assert!(
+        stdout_of(&r).contains("1 items: 1 built"),
+        "{}",
+        stdout_of(&r)
+    );
+
+    let o2 = d.join("o2");
+    let r = hdma(&[
+        "batch",
+        "shape:ball:8",
+        "--out-dir",
+        o2.to_str().unwrap(),
+        "--jobs",
+        "18446744073709551615",
+    ]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr_of(&r));
+    assert_eq!(
+        stderr_of(&r),
+        "hdma: error: --jobs 18446744073709551615: give 1 to 64 inputs to read ahead\n"
+    );
+    assert!(!o2.exists());
+}

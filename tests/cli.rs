@@ -344,3 +344,163 @@ fn render_draws_a_level_as_png() {
     assert!(stderr(&o).contains("--force"));
     assert_eq!(std::fs::read(&png).unwrap(), bytes);
 }
+
+fn mkfifo(p: &Path) {
+    let c = std::ffi::CString::new(p.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0, "mkfifo");
+}
+
+fn file_type(p: &Path) -> std::fs::FileType {
+    std::fs::symlink_metadata(p).unwrap().file_type()
+}
+
+/// Issue 13, special outputs: a character device (a private copy of /dev/null where this
+/// runs as root), a FIFO with a reader and a symlink are written through, never replaced by
+/// a regular file; a FIFO without a reader is an error, not a hang.
+#[test]
+fn special_outputs_are_written_through_never_replaced() {
+    use std::os::unix::fs::FileTypeExt;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let build_to = |out: &Path, force: bool| {
+        let mut a = vec![
+            "build",
+            "--shape",
+            "ball:8",
+            "--backend",
+            "cpu",
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        if force {
+            a.push("--force");
+        }
+        hdma(&a)
+    };
+    // A character device of our own (root only), else /dev/null itself (nothing can
+    // replace it without root).
+    let null = d.join("null");
+    let c = std::ffi::CString::new(null.to_str().unwrap()).unwrap();
+    let made = unsafe { libc::mknod(c.as_ptr(), libc::S_IFCHR | 0o666, libc::makedev(1, 3)) } == 0;
+    let null = if made {
+        null
+    } else {
+        PathBuf::from("/dev/null")
+    };
+    for force in [false, true] {
+        let r = build_to(&null, force);
+        assert!(r.status.success(), "{}", stderr(&r));
+        assert!(
+            file_type(&null).is_char_device(),
+            "{} replaced",
+            null.display()
+        );
+    }
+    assert!(std::fs::read_dir(d).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains("tmp")));
+
+    // A FIFO with a reader gets the tree; the FIFO stays a FIFO.
+    let fifo = d.join("pipe.json");
+    mkfifo(&fifo);
+    let f2 = fifo.clone();
+    let reader = std::thread::spawn(move || {
+        // Opening for reading waits for the writer.
+        std::fs::read(&f2).unwrap()
+    });
+    // Give the reader time to open (the writer refuses a FIFO nobody reads).
+    let t = std::time::Instant::now();
+    let mut r = build_to(&fifo, false);
+    while !r.status.success() && t.elapsed() < std::time::Duration::from_secs(20) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        r = build_to(&fifo, false);
+    }
+    assert!(r.status.success(), "{}", stderr(&r));
+    let bytes = reader.join().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(v["format"], "hdma-sphere-tree");
+    assert!(file_type(&fifo).is_fifo());
+    // Nobody reads now: an error naming it, at once.
+    let t = std::time::Instant::now();
+    let r = build_to(&fifo, false);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(
+        stderr(&r).contains("it is a FIFO that no process reads"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(20));
+
+    // A symlink: its target is replaced (with --force), the link stays a link.
+    let target = d.join("real.json");
+    std::fs::write(&target, b"old").unwrap();
+    let link = d.join("link.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let r = build_to(&link, false);
+    assert_eq!(r.status.code(), Some(2), "exists without --force");
+    assert_eq!(std::fs::read(&target).unwrap(), b"old");
+    let r = build_to(&link, true);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(file_type(&link).is_symlink());
+    assert!(std::fs::read(&target).unwrap().starts_with(b"{"));
+    // A dangling link is refused.
+    let dangling = d.join("dangling.json");
+    std::os::unix::fs::symlink(d.join("nowhere/x.json"), &dangling).unwrap();
+    let r = build_to(&dangling, true);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(
+        stderr(&r).contains("which does not exist"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(file_type(&dangling).is_symlink());
+}
+
+/// Issue 13, special inputs: a FIFO, a symlink to /dev/zero and a header padded to 4 GB
+/// (sparse) are refused at once with the file named; nothing hangs or reads without bound.
+#[test]
+fn special_and_padded_inputs_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let fifo = d.join("pipe.vol");
+    mkfifo(&fifo);
+    let zero = d.join("zero.vol");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let padded = d.join("padded.vol");
+    let bytes = vol_bytes(8, 8, 8, 2, &[1u8; 512]);
+    let header = (bytes.len() - 512) as u64;
+    std::fs::write(&padded, &bytes).unwrap();
+    let f = std::fs::File::options().write(true).open(&padded).unwrap();
+    f.set_len(4 << 30).unwrap();
+    drop(f);
+    let out = d.join("t.json");
+    let padded_msg = format!(
+        "expected 512 bytes of voxel data, found {}",
+        (4u64 << 30) - header
+    );
+    for (input, msg) in [
+        (&fifo, "not a regular file (a FIFO)"),
+        (&zero, "not a regular file (a character device)"),
+        (&padded, padded_msg.as_str()),
+    ] {
+        let t = std::time::Instant::now();
+        let r = hdma(&[
+            "build",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+        ]);
+        assert!(t.elapsed() < std::time::Duration::from_secs(10));
+        assert_eq!(r.status.code(), Some(2));
+        let e = stderr(&r);
+        assert!(
+            e.contains(input.to_str().unwrap()) && e.contains(msg),
+            "{e}"
+        );
+        assert!(!out.exists());
+    }
+}

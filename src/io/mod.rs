@@ -16,7 +16,7 @@ pub mod pgm;
 pub mod raw;
 pub mod vol;
 
-pub use atomic::{check_writable, same_file, write_atomic};
+pub use atomic::{check_writable, same_file, stage, write_atomic, Staged};
 pub use vol::write_vol;
 
 /// The file extensions [`read_image`] understands (lower case, without the dot).
@@ -62,9 +62,39 @@ pub fn read_grid(path: &Path, opts: &ReadOptions, threshold: u64) -> Result<Grid
     read_image(path, opts)?.threshold(threshold)
 }
 
-/// Reads a whole file, mapping failures to [`Error::Io`].
+/// Reads a whole regular file, mapping failures to [`Error::Io`]. A FIFO or device is refused
+/// before it is read (it could block or never end), the size is checked against the host
+/// memory budget before anything is allocated, and never more than the size it had when it
+/// was opened is read.
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    let (f, meta) = crate::provenance::open_regular(path)?;
+    read_opened(path, f, meta.len())
+}
+
+/// Reads at most `len` bytes of an opened file (the whole of it, once its size is checked).
+fn read_opened(path: &Path, f: std::fs::File, len: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    crate::limits::check_host(&format!("reading {}", path.display()), len)?;
+    let cap = usize::try_from(len)
+        .map_err(|_| Error::format(path, format!("{len} bytes do not fit the address space")))?;
+    let mut buf = Vec::new();
+    buf.try_reserve_exact(cap)
+        .map_err(|_| Error::Memory(format!("reading {} needs {len} bytes", path.display())))?;
+    f.take(len)
+        .read_to_end(&mut buf)
+        .map_err(|e| Error::io(path, e))?;
+    Ok(buf)
+}
+
+/// Reads the first `len` bytes of a regular file at most (a header), with its full size.
+pub(crate) fn read_prefix(path: &Path, len: u64) -> Result<(Vec<u8>, u64)> {
+    use std::io::Read;
+    let (f, meta) = crate::provenance::open_regular(path)?;
+    let mut buf = Vec::new();
+    f.take(len.min(meta.len()))
+        .read_to_end(&mut buf)
+        .map_err(|e| Error::io(path, e))?;
+    Ok((buf, meta.len()))
 }
 
 /// [`check_dims`], with its error turned into a format error of `path`.

@@ -207,9 +207,32 @@ fn check_header(path: &Path, bytes: &[u8], long: bool) -> Result<VolInfo> {
     })
 }
 
+/// The most bytes a header can take: every accepted line at its longest, and the `.` line.
+const MAX_HEADER_BYTES: u64 = ((MAX_HEADER_LINES + 2) * (MAX_LINE + 2)) as u64;
+
+/// Reads the header alone and, for raw voxels (`bytes_per_voxel` per voxel; `None`:
+/// compressed), refuses a file whose size is not exactly the header's before its data is
+/// read: an 8³ header padded to gigabytes costs one header read, not gigabytes.
+fn read_declared(path: &Path, long: bool, bytes_per_voxel: usize) -> Result<Vec<u8>> {
+    let (head, size) = super::read_prefix(path, MAX_HEADER_BYTES)?;
+    let info = check_header(path, &head, long)?;
+    if !(info.version == 3 && !long) {
+        let expected = checked_bytes(path, info.n, bytes_per_voxel)?;
+        let found = size.saturating_sub(info.data_offset as u64);
+        if found != expected as u64 {
+            return Err(size_mismatch(
+                path,
+                expected,
+                usize::try_from(found).unwrap_or(usize::MAX),
+            ));
+        }
+    }
+    read_file(path)
+}
+
 /// Reads a `.vol` file (Version 2 or 3).
 pub fn read_vol(path: &Path) -> Result<Image> {
-    parse_vol(path, &read_file(path)?)
+    parse_vol(path, &read_declared(path, false, 1)?)
 }
 
 /// Parses the bytes of a `.vol` file; `path` only names it in errors.
@@ -233,7 +256,7 @@ pub fn parse_vol(path: &Path, bytes: &[u8]) -> Result<Image> {
 
 /// Reads a `.longvol` file (Version 2, u64 little-endian voxels).
 pub fn read_longvol(path: &Path) -> Result<Image> {
-    parse_longvol(path, &read_file(path)?)
+    parse_longvol(path, &read_declared(path, true, 8)?)
 }
 
 /// Parses the bytes of a `.longvol` file; `path` only names it in errors.

@@ -63,7 +63,7 @@ pub fn read_mesh(path: &Path) -> Result<Mesh> {
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase())
         .unwrap_or_default();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     let m = match ext.as_str() {
         "obj" => formats::read_obj(path, &bytes)?,
         "stl" => formats::read_stl(path, &bytes)?,

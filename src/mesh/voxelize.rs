@@ -172,7 +172,19 @@ pub fn voxelize(
     let open = boundary_edges(mesh);
     let winding = open == 0 && consistently_oriented(mesh);
     let n = dims[0] * dims[1] * dims[2];
-    let mut data = vec![0u8; n];
+    // The grid and the builds after it, checked before the grid is taken.
+    crate::limits::check_host(
+        &format!("voxelizing at {}x{}x{} voxels", dims[0], dims[1], dims[2]),
+        n as u64,
+    )?;
+    let mut data = Vec::new();
+    data.try_reserve_exact(n).map_err(|_| {
+        Error::Memory(format!(
+            "voxelizing at {}x{}x{} voxels needs {n} bytes",
+            dims[0], dims[1], dims[2]
+        ))
+    })?;
+    data.resize(n, 0u8);
     if open == 0 {
         let px = parity(&q, &tris, dims, 0, winding);
         for (d, p) in data.iter_mut().zip(px) {

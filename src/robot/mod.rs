@@ -212,7 +212,7 @@ pub fn load_links(
     urdf_path: &Path,
     packages: &[(String, PathBuf)],
 ) -> Result<(Urdf, Vec<LinkMesh>)> {
-    let bytes = std::fs::read(urdf_path).map_err(|e| Error::io(urdf_path, e))?;
+    let bytes = crate::io::read_file(urdf_path)?;
     let text = String::from_utf8(bytes).map_err(|_| err(urdf_path, "not UTF-8 text"))?;
     let urdf = urdf::parse(text).map_err(|m| err(urdf_path, m))?;
     let mut out = Vec::new();
