@@ -323,11 +323,15 @@ pub fn check_names(items: &[Item], formats: &[crate::export::Format]) -> Result<
         for f in item_files(it, formats) {
             if let Some((other, g)) = owner.get(&f.to_lowercase()) {
                 if !std::ptr::eq(*other, it) {
+                    let names = if *g == f {
+                        g.clone()
+                    } else {
+                        format!("{g} and {f}, one file where case is not told apart")
+                    };
                     return Err(Error::Invalid(format!(
-                        "inputs {} and {} would both write {} (as {g} and {f}); rename one or run them into different --out-dir folders",
+                        "inputs {} and {} would both write {names}; rename one or give them different --out-dir folders",
                         other.label(),
                         it.label(),
-                        g
                     )));
                 }
             }

@@ -106,6 +106,27 @@ struct TreeArgs {
 }
 
 impl TreeArgs {
+    /// Refuses, before any input is read, options the build would refuse after it.
+    fn check(&self) -> Result<()> {
+        let bad = |m: String| Err(anyhow::Error::new(hdma::Error::Invalid(m)));
+        if self.factor < 2 {
+            return bad(format!(
+                "factor {}: the pyramid needs a factor of at least 2",
+                self.factor
+            ));
+        }
+        if self.branch < 2 {
+            return bad(format!(
+                "--branch {}: a level needs at least 2 children per sphere",
+                self.branch
+            ));
+        }
+        if self.max_spheres == Some(0) {
+            return bad("--max-spheres 0: a level needs at least one sphere".into());
+        }
+        Ok(())
+    }
+
     fn options(&self, dag: bool) -> BuildOptions {
         BuildOptions {
             algorithm: self.algorithm,
@@ -522,6 +543,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
         } => {
             // Outputs are checked before the input is read: no one waits for a build that
             // cannot be written.
+            tree_args.check()?;
             let outputs = export.outputs(out.as_deref())?;
             for (_, o) in &outputs {
                 check_output(o, &input.input, *force)?;
@@ -531,7 +553,15 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 .as_ref()
                 .is_some_and(|p| hdma::mesh::is_mesh_path(p));
             robot_cli::check_units(&outputs, is_mesh, input.mesh.voxel_size)?;
+            // A volume's world map before the read (a mesh's voxel size is checked when it
+            // is voxelized).
+            if !is_mesh {
+                export.world(None, input.mesh.voxel_size)?;
+            }
             let (grid, name, _, mesh_world, surface) = load_build(input)?;
+            export
+                .world(mesh_world, input.mesh.voxel_size)?
+                .check_span(grid.dims())?;
             let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
@@ -591,6 +621,13 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             jobs,
             extra,
         } => {
+            tree_args.check()?;
+            if out_dir.symlink_metadata().is_ok() && !out_dir.is_dir() {
+                bail!(
+                    "--out-dir {}: it exists and is not a folder",
+                    out_dir.display()
+                );
+            }
             if *jobs == 0 || *jobs > MAX_JOBS {
                 bail!("--jobs {jobs}: give 1 to {MAX_JOBS} inputs to read ahead");
             }
@@ -598,6 +635,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             for n in &notes {
                 eprintln!("hdma batch: note: {n}");
             }
+            let batch_extras = extra.extras(tree_args.max_spheres)?;
+            // Every shard refuses the same ambiguous names, before any work.
+            hdma::batch::check_names(&items, &batch_extras.formats)?;
             let mut summary = "summary.jsonl".to_string();
             if let Some(s) = shard {
                 let (i, n) = hdma::batch::parse_shard(s)?;
@@ -615,7 +655,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 force: *force,
                 prefetch: *jobs,
                 summary,
-                extra: extra.extras(tree_args.max_spheres)?,
+                extra: batch_extras,
             };
             let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let start = Instant::now();

@@ -87,10 +87,7 @@ fn refuse_special(path: &Path, meta: &std::fs::Metadata) -> Result<()> {
         return Ok(());
     }
     let what = special_kind(meta);
-    Err(Error::format(
-        path,
-        format!("not a regular file ({what}); give a file (a FIFO or device has no size to check and may never end)"),
-    ))
+    Err(Error::format(path, format!("not a regular file ({what})")))
 }
 
 /// Words for a file type that is not a regular file.

@@ -105,6 +105,258 @@ fn bad_file(name: &'static str, file: &str, bytes: Vec<u8>, extra: &[&str], msg:
     }
 }
 
+/// An entry given as plain strings: `files` (name, content), `args` (`{dir}` allowed), the
+/// exit status, the message after `hdma: error: ` ("" = stderr empty), the outputs and a line
+/// of stdout.
+fn run_case(
+    name: &'static str,
+    files: Vec<(&str, Vec<u8>)>,
+    args: &[&str],
+    code: i32,
+    msg: &str,
+    outputs: &[&str],
+    stdout: &'static str,
+) -> Case {
+    Case {
+        name,
+        files: files.into_iter().map(|(n, c)| (b(n), c)).collect(),
+        args: args.iter().map(|a| b(a)).collect(),
+        code,
+        stderr: if msg.is_empty() {
+            String::new()
+        } else {
+            format!("hdma: error: {msg}\n")
+        },
+        outputs: outputs.iter().map(|o| b(o)).collect(),
+        env: vec![],
+        stdout,
+    }
+}
+
+/// Issue 13's entries: batches (identity, names, arguments), special files, budgeted reads,
+/// arguments checked before any work.
+fn trust_entries(obj: &[u8]) -> Vec<Case> {
+    let cube = format!(
+        "{CUBE_V}f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n"
+    );
+    let batch = |extra: &[&'static str]| -> Vec<&'static str> {
+        let mut a = vec![
+            "batch",
+            "shape:ball:8",
+            "--out-dir",
+            "{dir}/o",
+            "--backend",
+            "cpu",
+        ];
+        a.extend_from_slice(extra);
+        a
+    };
+    let mut v = vec![
+        // ---- batch arguments, before any work (no out-dir is created)
+        run_case(
+            "batch --jobs 2^64-1",
+            vec![],
+            &batch(&["--jobs", "18446744073709551615"]),
+            2,
+            "--jobs 18446744073709551615: give 1 to 64 inputs to read ahead",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --jobs 0",
+            vec![],
+            &batch(&["--jobs", "0"]),
+            2,
+            "--jobs 0: give 1 to 64 inputs to read ahead",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --factor 1 before any input is read",
+            vec![],
+            &batch(&["--factor", "1"]),
+            2,
+            "invalid argument: factor 1: the pyramid needs a factor of at least 2",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --branch 1 before any input is read",
+            vec![],
+            &batch(&["--branch", "1"]),
+            2,
+            "invalid argument: --branch 1: a level needs at least 2 children per sphere",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --max-spheres 0 before any input is read",
+            vec![],
+            &batch(&["--max-spheres", "0"]),
+            2,
+            "invalid argument: --max-spheres 0: a level needs at least one sphere",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch out-dir is a file",
+            vec![("o", b("not a folder"))],
+            &batch(&[]),
+            2,
+            "--out-dir {dir}/o: it exists and is not a folder",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch: a volume and a robot that would write one file",
+            vec![("y.vol", vol(4, 4, 4, 2, obj)), ("y.json.urdf", b("<robot/>"))],
+            &["batch", "{dir}/y.vol", "{dir}/y.json.urdf", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "invalid argument: inputs {dir}/y.vol and {dir}/y.json.urdf would both write y.json; rename one or give them different --out-dir folders",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch: a tree and another input's flat export that would be one file",
+            vec![("a.vol", vol(4, 4, 4, 2, obj)), ("a.flat.vol", vol(4, 4, 4, 2, obj))],
+            &["batch", "{dir}/a.vol", "{dir}/a.flat.vol", "--out-dir", "{dir}/o", "--format", "flat", "--backend", "cpu"],
+            2,
+            "invalid argument: inputs {dir}/a.flat.vol and {dir}/a.vol would both write a.flat.json; rename one or give them different --out-dir folders",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch manifest that is a character device",
+            vec![],
+            &["batch", "/dev/zero", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "/dev/zero: not a volume and not a text manifest: not a regular file (a character device)",
+            &[],
+            "",
+        ),
+        // ---- special outputs: written through, never replaced
+        run_case(
+            "build -o /dev/null writes through",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "/dev/null", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "wrote /dev/null",
+        ),
+        run_case(
+            "build -o /dev/null --force writes through",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "/dev/null", "--force", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "wrote /dev/null",
+        ),
+        run_case(
+            "edt -o /dev/null writes through",
+            vec![],
+            &["edt", "--shape", "ball:8", "-o", "/dev/null", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "",
+        ),
+        run_case(
+            "rdma -o /dev/null --force writes through",
+            vec![],
+            &["rdma", "--shape", "ball:8", "-o", "/dev/null", "--force", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "",
+        ),
+        run_case(
+            "-o dir/ (an existing folder)",
+            vec![("sub/keep", b("x"))],
+            &["build", "--shape", "ball:8", "-o", "{dir}/sub/", "--backend", "cpu"],
+            2,
+            "{dir}/sub/: cannot write the output: it is a folder",
+            &[],
+            "",
+        ),
+        // ---- special and padded inputs: refused before reading
+        run_case(
+            "a device named as input",
+            vec![],
+            &["build", "/dev/zero", "-o", "{dir}/t.json", "--backend", "cpu"],
+            2,
+            "/dev/zero: no file extension: supported formats are .vol, .longvol, .pgm3d, .pgm, .raw",
+            &[],
+            "",
+        ),
+        bad_file(
+            "vol 8³ header padded by 1 MiB (only the header is read)",
+            "pad.vol",
+            vol(8, 8, 8, 2, &vec![1; 512 + (1 << 20)]),
+            &[],
+            "{dir}/pad.vol: expected 512 bytes of voxel data, found 1049088",
+        ),
+        bad_file(
+            "longvol padded",
+            "pad.longvol",
+            longvol(2, 2, 2, &vec![0; 64 + 1000]),
+            &[],
+            "{dir}/pad.longvol: expected 64 bytes of voxel data, found 1064",
+        ),
+        bad_file(
+            "longvol truncated",
+            "short.longvol",
+            longvol(2, 2, 2, &[0; 60]),
+            &[],
+            "{dir}/short.longvol: expected 64 bytes of voxel data, found 60",
+        ),
+        bad_file(
+            "mesh --resolution beyond the memory limit",
+            "cube.obj",
+            b(&cube),
+            &["--resolution", "1000"],
+            "{dir}/cube.obj: not enough memory: voxelizing at 1002x1002x1002 voxels needs about 959.4 MiB of host memory; 100.0 MiB is the limit HDMA_MEMORY_LIMIT=100M",
+        ),
+        // ---- arguments checked before any work
+        bad_file(
+            "build --branch 0 before the read",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--branch", "0"],
+            "invalid argument: --branch 0: a level needs at least 2 children per sphere",
+        ),
+        bad_file(
+            "build --max-spheres 0 before the read",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--max-spheres", "0"],
+            "invalid argument: --max-spheres 0: a level needs at least one sphere",
+        ),
+        bad_file(
+            "voxel size too small for world radii",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--voxel-size", "1e-320"],
+            "invalid argument: voxel size 1e-320: too small to give finite, non-zero world radii",
+        ),
+        bad_file(
+            "world coordinates that overflow",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--origin", "1e308,0,0", "--voxel-size", "1e308"],
+            "invalid argument: origin [1e308, 0.0, 0.0] and voxel size 1e308: the world coordinates of a [4, 4, 4] grid overflow (not finite)",
+        ),
+    ];
+    // The mesh entry runs under a memory limit.
+    for c in &mut v {
+        if c.name.starts_with("mesh --resolution") {
+            c.env = vec![("HDMA_MEMORY_LIMIT", "100M")];
+        }
+    }
+    v
+}
+
 fn catalogue() -> Vec<Case> {
     let obj = small_object();
     let tree_of_ball = {
@@ -284,7 +536,7 @@ fn catalogue() -> Vec<Case> {
             files: vec![(b("sub.vol/x"), vec![])],
             args: build_args("sub.vol", &[]),
             code: 2,
-            stderr: "hdma: error: {dir}/sub.vol: Is a directory (os error 21)\n".into(),
+            stderr: "hdma: error: {dir}/sub.vol: not a regular file (a folder)\n".into(),
             outputs: vec![],
             env: vec![],
             stdout: "",
@@ -346,14 +598,14 @@ fn catalogue() -> Vec<Case> {
             "f.vol",
             vol(4, 4, 4, 2, &obj),
             &["--factor", "0"],
-            "{dir}/f.vol: invalid argument: factor 0: the pyramid needs a factor of at least 2",
+            "invalid argument: factor 0: the pyramid needs a factor of at least 2",
         ),
         bad_file(
             "factor 1",
             "f.vol",
             vol(4, 4, 4, 2, &obj),
             &["--factor", "1"],
-            "{dir}/f.vol: invalid argument: factor 1: the pyramid needs a factor of at least 2",
+            "invalid argument: factor 1: the pyramid needs a factor of at least 2",
         ),
         bad_file(
             "DAG of an extended tree",
@@ -673,6 +925,9 @@ fn catalogue() -> Vec<Case> {
             stdout: "",
         },
     ]
+    .into_iter()
+    .chain(trust_entries(&obj))
+    .collect()
 }
 
 /// `arg` with every `{dir}` replaced by `dir` (paths may be any bytes).

@@ -49,6 +49,27 @@ impl World {
                 self.origin
             )));
         }
+        // Half a voxel (the smallest radius) must stay a normal number.
+        if !(self.voxel_size / 2.0).is_normal() {
+            return Err(Error::Invalid(format!(
+                "voxel size {:e}: too small to give finite, non-zero world radii",
+                self.voxel_size
+            )));
+        }
+        Ok(())
+    }
+
+    /// Checks that the world coordinates of a grid of extents `dims` (and of spheres reaching
+    /// up to the grid's size past it) stay finite.
+    pub fn check_span(&self, dims: &[usize]) -> Result<()> {
+        let n = dims.iter().copied().max().unwrap_or(1) as f64;
+        let reach = self.voxel_size * (4.0 * n + 4.0);
+        if self.origin.iter().any(|o| !(o.abs() + reach).is_finite()) {
+            return Err(Error::Invalid(format!(
+                "origin {:?} and voxel size {:e}: the world coordinates of a {dims:?} grid overflow (not finite)",
+                self.origin, self.voxel_size
+            )));
+        }
         Ok(())
     }
     /// World position of a centre given in voxel-index coordinates (1 to 3 axes; missing axes

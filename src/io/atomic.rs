@@ -33,8 +33,8 @@ enum Target {
 fn target(path: &Path) -> Result<Target> {
     let lmeta = match path.symlink_metadata() {
         Ok(m) => m,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Target::Missing),
-        Err(e) => return Err(Error::io(path, e)),
+        // Not there, or its folder is not (a folder): the checks of its place say which.
+        Err(_) => return Ok(Target::Missing),
     };
     let meta = if lmeta.file_type().is_symlink() {
         match std::fs::metadata(path) {

@@ -92,6 +92,7 @@ pub fn load_mesh(
     let v = voxelize(&m, opts, warn).map_err(|e| match e {
         Error::Invalid(msg) | Error::Format { msg, .. } => Error::format(path, msg),
         Error::Dims { dims, msg } => Error::format(path, format!("grid {dims:?}: {msg}")),
+        Error::Memory(msg) => Error::format(path, format!("not enough memory: {msg}")),
         e => e,
     })?;
     if v.grid.count() == 0 {
