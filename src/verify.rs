@@ -8,10 +8,25 @@ use crate::volume::Grid;
 use rayon::prelude::*;
 use std::path::Path;
 
-/// Relative tolerance of the real-sphere tests (G1 and G2): a point at distance `D` from a
-/// centre is inside radius `R` iff `D ≤ R·(1 + TOL) + TOL`. The builder's radii are f64 sums
-/// of square roots; rounding stays many orders of magnitude below this.
+/// Tolerance of the real-sphere point tests (G1, G2p and the error count, the same test the
+/// builder counts with): a point at distance `D` from a centre is inside radius `R` iff
+/// `D ≤ R·(1 + TOL) + TOL`. Every centre and radius is first bounded by the grid
+/// ([`MAX_REACH`]), so the slack is absolute: at most `TOL·(4N + 9)` voxels for a largest
+/// extent `N` (4·10⁻⁶ voxel at N = 1024). The builder's radii are f64 sums of square roots;
+/// rounding stays many orders of magnitude below this.
 pub const TOL: f64 = 1e-9;
+
+/// Absolute tolerance of the nesting test G2, in voxels: a child is inside its parent iff
+/// `|c_p − c_c| + R_c − R_p ≤ NEST_TOL`.
+pub const NEST_TOL: f64 = 1e-7;
+
+/// How far, in multiples of the largest extent `N` (plus 8 voxels), a centre may lie outside
+/// the grid and how large a radius may be: `4N + 8`. The builder's spheres stay well inside
+/// (a root's radius is below 2N even for grown trees with leaves past the grid).
+pub const MAX_REACH: usize = 4;
+
+/// The most levels a tree may have (a real tree has about log₂ of the largest extent).
+pub const MAX_LEVELS: usize = 128;
 
 /// The checks of one level.
 #[derive(Clone, Debug, PartialEq)]
@@ -312,6 +327,216 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
         .count() as u64
 }
 
+/// Whether `n` is a sum of `d` squares of integers (`d` of 1 to 3; `n` below 2⁵²).
+fn sum_of_squares(n: i64, d: usize) -> bool {
+    let isqrt = |m: i64| -> i64 {
+        let mut r = (m.max(0) as f64).sqrt() as i64;
+        while r * r > m {
+            r -= 1;
+        }
+        while (r + 1) * (r + 1) <= m {
+            r += 1;
+        }
+        r
+    };
+    match d {
+        1 => isqrt(n).pow(2) == n,
+        2 => (0..=isqrt(n / 2)).any(|a| {
+            let b = n - a * a;
+            isqrt(b).pow(2) == b
+        }),
+        _ => {
+            // Legendre: n is a sum of three squares iff it is not 4^a (8b + 7).
+            let mut m = n;
+            while m > 0 && m % 4 == 0 {
+                m /= 4;
+            }
+            m % 8 != 7
+        }
+    }
+}
+
+/// The radius a leaf of open discrete ball `r2` must carry: `√max{|a|² < r2}` over lattice
+/// vectors `a` of `d` axes (0.5 for a single voxel), recomputed here; `None` when no such
+/// radius is found within a bounded search (not a real leaf).
+pub fn leaf_radius(r2: i64, d: usize) -> Option<f64> {
+    if r2 < 1 {
+        return None;
+    }
+    let mut n = r2 - 1;
+    // Gaps between sums of two or three squares are short; 4096 steps is far more than any.
+    for _ in 0..4096 {
+        if n == 0 {
+            return Some(0.5);
+        }
+        if sum_of_squares(n, d) {
+            return Some((n as f64).sqrt());
+        }
+        n -= 1;
+    }
+    None
+}
+
+/// The bounds every field of a tree must keep before anything is rasterized: each problem
+/// names the level, the sphere and the field. Empty when the tree can be checked.
+fn field_problems(tree: &SphereTree, grid: &Grid) -> Vec<String> {
+    let mut p = Vec::new();
+    let d = grid.d();
+    let n = grid.dims().iter().copied().max().unwrap_or(1);
+    let reach = (MAX_REACH * n + 8) as f64;
+    let max_r2 = (reach * reach) as i64;
+    if tree.version != 1 {
+        p.push(format!("version {}: only version 1 is known", tree.version));
+    }
+    if tree.factor < 2 || tree.factor > n.max(2) * 2 {
+        p.push(format!(
+            "factor {}: expected 2 to {} for this grid",
+            tree.factor,
+            n.max(2) * 2
+        ));
+    }
+    let object = grid.count() as u64;
+    if tree.object_voxels != object {
+        p.push(format!(
+            "object_voxels: the file claims {}, the input has {object}",
+            tree.object_voxels
+        ));
+    }
+    if tree.levels.len() > MAX_LEVELS {
+        p.push(format!(
+            "{} levels: at most {MAX_LEVELS} are accepted",
+            tree.levels.len()
+        ));
+        return p;
+    }
+    let budget = tree.max_spheres.is_some();
+    let last = tree.levels.len().saturating_sub(1);
+    for (li, level) in tree.levels.iter().enumerate() {
+        let scale_ok = level.scale >= 1
+            && level.scale <= (2 * n as u64).max(2).saturating_mul(tree.factor as u64);
+        if !scale_ok {
+            p.push(format!("level {li}: scale {} out of range", level.scale));
+            continue;
+        }
+        let want: Vec<usize> = grid
+            .dims()
+            .iter()
+            .map(|&x| x.div_ceil(level.scale as usize))
+            .collect();
+        if level.dims != want {
+            p.push(format!(
+                "level {li}: dims {:?}, expected {want:?} for scale {}",
+                level.dims, level.scale
+            ));
+            continue;
+        }
+        if level.spheres.is_empty() {
+            p.push(format!("level {li}: no sphere"));
+        }
+        if level.spheres.len() as u64 > object.max(1) {
+            p.push(format!(
+                "level {li}: {} spheres, more than the {object} object voxels",
+                level.spheres.len()
+            ));
+            continue;
+        }
+        if !level.error_percent.is_finite() || level.error_percent < 0.0 {
+            p.push(format!(
+                "level {li}: error_percent {} is not a percentage",
+                level.error_percent
+            ));
+        }
+        let leaves = li == last && level.scale == 1 && !budget;
+        for (si, s) in level.spheres.iter().enumerate() {
+            let at = format!("level {li} sphere {si}");
+            if s.center.len() != d {
+                p.push(format!(
+                    "{at}: center has {} axes, the grid {d}",
+                    s.center.len()
+                ));
+                continue;
+            }
+            for (a, &c) in s.center.iter().enumerate() {
+                let hi = grid.dims()[a] as f64 + reach;
+                if !c.is_finite() || c < -reach || c > hi {
+                    p.push(format!(
+                        "{at}: center[{a}] = {c} lies outside the grid's reach [{}, {hi}]",
+                        -reach
+                    ));
+                }
+            }
+            if !s.radius.is_finite() || s.radius <= 0.0 || s.radius > reach {
+                p.push(format!(
+                    "{at}: radius {} out of range (0, {reach}]",
+                    s.radius
+                ));
+            }
+            if s.grid.len() != d
+                || s.grid
+                    .iter()
+                    .zip(&level.dims)
+                    .any(|(&g, &e)| g as usize >= e)
+            {
+                p.push(format!(
+                    "{at}: grid {:?} outside the level's grid {:?}",
+                    s.grid, level.dims
+                ));
+            }
+            if s.r2 < 0 || s.r2 > max_r2 {
+                p.push(format!("{at}: r2 {} out of range [0, {max_r2}]", s.r2));
+                continue;
+            }
+            if let Some(ps) = &s.dag_parents {
+                let above = if li == 0 {
+                    0
+                } else {
+                    tree.levels[li - 1].spheres.len()
+                };
+                if ps.len() > above || ps.iter().any(|&q| q as usize >= above) {
+                    p.push(format!("{at}: dag_parents out of range"));
+                }
+            }
+            if leaves {
+                // A leaf is the open ball |q − grid|² < r2 around an object voxel, and its
+                // radius holds exactly that ball's lattice points.
+                if s.r2 < 1 {
+                    p.push(format!(
+                        "{at}: leaf r2 {} (a leaf holds its voxel: r2 ≥ 1)",
+                        s.r2
+                    ));
+                    continue;
+                }
+                let inside = s.grid.len() == d
+                    && s.grid
+                        .iter()
+                        .zip(grid.dims())
+                        .all(|(&g, &e)| (g as usize) < e);
+                if inside {
+                    let d3 = grid.dims3();
+                    let g: Vec<usize> = (0..3)
+                        .map(|a| if a < d { s.grid[a] as usize } else { 0 })
+                        .collect();
+                    if !grid.get(g[0] + d3[0] * (g[1] + d3[1] * g[2])) {
+                        p.push(format!(
+                            "{at}: leaf grid {:?} is not an object voxel",
+                            s.grid
+                        ));
+                    }
+                }
+                match leaf_radius(s.r2, d) {
+                    Some(r) if (s.radius - r).abs() <= 1e-9 * (1.0 + r) => {}
+                    Some(r) => p.push(format!(
+                        "{at}: radius {} does not match r2 {} (its lattice points need radius {r})",
+                        s.radius, s.r2
+                    )),
+                    None => p.push(format!("{at}: r2 {} has no leaf radius", s.r2)),
+                }
+            }
+        }
+    }
+    p
+}
+
 /// Checks `tree` against the input `grid`.
 pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     let mut problems = Vec::new();
@@ -325,6 +550,13 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     }
     if tree.levels.is_empty() {
         return Report::unusable("tree has no level".into());
+    }
+    // Bounds first: nothing below loops over an input-controlled range unless it is bounded.
+    let bounds = field_problems(tree, grid);
+    if !bounds.is_empty() {
+        let mut r = Report::unusable(bounds.join("; "));
+        r.problems = bounds;
+        return r;
     }
     let object = grid.count() as u64;
     let extended = tree.algorithm == Algorithm::Extended || tree.nested;
@@ -382,7 +614,7 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
                                 .sqrt();
                             let slack = dd + s.radius - ps.radius;
                             worst = worst.max(slack);
-                            if slack > TOL * (1.0 + ps.radius) {
+                            if slack > NEST_TOL {
                                 not_nested += 1;
                             }
                         }
@@ -403,6 +635,13 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
             problems.push(format!(
                 "level {li}: the file claims {} extra lattice points, the spheres hold {extra}",
                 level.extra_voxels
+            ));
+        }
+        let percent = 100.0 * extra as f64 / object.max(1) as f64;
+        if (level.error_percent - percent).abs() > 1e-9 * (1.0 + percent) {
+            problems.push(format!(
+                "level {li}: error_percent: the file claims {}, the spheres give {percent}",
+                level.error_percent
             ));
         }
         levels.push(LevelReport {

@@ -504,3 +504,344 @@ fn special_and_padded_inputs_are_refused_at_once() {
         assert!(!out.exists());
     }
 }
+
+/// Issue 13, the verifier cannot be fooled: ≥ 25 kinds of tampering of real trees (geometry,
+/// structure, reported figures, extreme numbers), each caught, each under a second, with the
+/// level, sphere and field named where there is one.
+#[test]
+fn verify_catches_every_kind_of_tampering_quickly() {
+    use hdma::tree::{build, Algorithm, BuildOptions, SphereTree};
+    let grid = hdma::shapes::parse_shape("ball:12").unwrap();
+    let make = |algorithm: Algorithm, nested: bool| -> SphereTree {
+        let opts = BuildOptions {
+            algorithm,
+            nested,
+            ..Default::default()
+        };
+        build(&mut hdma::backend::CpuBackend, &grid, &opts, &mut |_| {})
+            .unwrap()
+            .0
+    };
+    let tight = make(Algorithm::Tight, false);
+    let nested = make(Algorithm::Tight, true);
+    let extended = make(Algorithm::Extended, false);
+    for t in [&tight, &nested, &extended] {
+        let r = hdma::verify::verify(t, &grid);
+        assert!(r.ok(), "the untouched tree verifies: {:?}", r.problems);
+    }
+    type Tamper = Box<dyn Fn(&mut SphereTree)>;
+    let last = |t: &SphereTree| t.levels.len() - 1;
+    // (what, tree, tampering, a phrase the problems must hold; "" = a failed guarantee)
+    let cases: Vec<(&str, &SphereTree, Tamper, &str)> = vec![
+        (
+            "root 10¹² voxels away with a radius to match",
+            &tight,
+            Box::new(|t| {
+                t.levels[0].spheres[0].center[0] = 1e12;
+                t.levels[0].spheres[0].radius = 1e12 + 100.0;
+            }),
+            "level 0 sphere 0: center[0]",
+        ),
+        (
+            "root centre NaN",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].center[1] = f64::NAN),
+            "level 0 sphere 0: center[1]",
+        ),
+        (
+            "root radius infinite",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].radius = f64::INFINITY),
+            "level 0 sphere 0: radius",
+        ),
+        (
+            "root radius f64::MAX",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].radius = f64::MAX),
+            "level 0 sphere 0: radius",
+        ),
+        (
+            "leaf radius 0",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[3].radius = 0.0
+            }),
+            "sphere 3: radius",
+        ),
+        (
+            "leaf radius shrunk by 0.2",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[5].radius -= 0.2
+            }),
+            "sphere 5: radius",
+        ),
+        (
+            "leaf radius grown by 0.3",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[5].radius += 0.3
+            }),
+            "does not match r2",
+        ),
+        (
+            "leaf r2 near 2⁶³",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = i64::MAX - 1
+            }),
+            "sphere 0: r2",
+        ),
+        (
+            "leaf r2 0",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = 0
+            }),
+            "sphere 0: leaf r2 0",
+        ),
+        (
+            "leaf r2 negative",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = -5
+            }),
+            "sphere 0: r2 -5",
+        ),
+        (
+            "leaf r2 grown, radius to match",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = &mut t.levels[l].spheres[7];
+                s.r2 += 6;
+                s.radius = hdma::verify::leaf_radius(s.r2, 3).unwrap();
+            }),
+            "",
+        ),
+        (
+            "leaf grid off its centre",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[2].grid[0] += 1
+            }),
+            "grid and centre disagree",
+        ),
+        (
+            "leaf moved to a background voxel",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = &mut t.levels[l].spheres[0];
+                s.grid = vec![0, 0, 0];
+                s.center = vec![0.0, 0.0, 0.0];
+            }),
+            "is not an object voxel",
+        ),
+        (
+            "leaf grid outside the grid",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].grid[2] = 4_000_000_000
+            }),
+            "sphere 0: grid",
+        ),
+        (
+            "middle sphere shrunk",
+            &tight,
+            Box::new(|t| {
+                for s in &mut t.levels[1].spheres {
+                    s.radius *= 0.5
+                }
+            }),
+            "",
+        ),
+        (
+            "middle sphere moved 3 voxels",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].center[0] += 3.0),
+            "",
+        ),
+        (
+            "nested child grown past its parent",
+            &nested,
+            Box::new(|t| t.levels[1].spheres[0].radius += 0.01),
+            "",
+        ),
+        (
+            "nested child 10⁻⁶ voxel past its parent",
+            &nested,
+            Box::new(|t| {
+                let c = t.levels[1].spheres[0].clone();
+                let p = &t.levels[0].spheres[c.parent.unwrap() as usize];
+                let dd: f64 = p
+                    .center
+                    .iter()
+                    .zip(&c.center)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                t.levels[1].spheres[0].radius = p.radius - dd + 1e-6;
+            }),
+            "",
+        ),
+        (
+            "extended tree: a sphere dropped",
+            &extended,
+            Box::new(|t| {
+                t.levels[1].spheres.pop();
+            }),
+            "",
+        ),
+        (
+            "parent index out of range",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].parent = Some(99)),
+            "parent 99 out of range",
+        ),
+        (
+            "root with a parent",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].parent = Some(0)),
+            "level 0 sphere 0 has a parent",
+        ),
+        (
+            "sphere without parent",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].parent = None),
+            "level 1 sphere 0 has no parent",
+        ),
+        (
+            "dag parents out of range",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].dag_parents = Some(vec![7])),
+            "dag_parents",
+        ),
+        (
+            "levels repeated 200 times",
+            &tight,
+            Box::new(|t| {
+                let l = t.levels[0].clone();
+                t.levels.extend(std::iter::repeat_n(l, 200))
+            }),
+            "levels: at most",
+        ),
+        (
+            "an empty level",
+            &tight,
+            Box::new(|t| t.levels[1].spheres.clear()),
+            "level 1: no sphere",
+        ),
+        (
+            "level dims wrong",
+            &tight,
+            Box::new(|t| t.levels[1].dims = vec![1, 1, 1]),
+            "level 1: dims",
+        ),
+        (
+            "level scale 0",
+            &extended,
+            Box::new(|t| t.levels[0].scale = 0),
+            "level 0: scale 0",
+        ),
+        (
+            "level scale 2⁶⁴−1",
+            &extended,
+            Box::new(|t| t.levels[0].scale = u64::MAX),
+            "out of range",
+        ),
+        (
+            "centre with 2 axes",
+            &tight,
+            Box::new(|t| {
+                t.levels[1].spheres[0].center.pop();
+            }),
+            "level 1 sphere 0: center has 2 axes",
+        ),
+        (
+            "more spheres than object voxels",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = t.levels[l].spheres[0].clone();
+                t.levels[l].spheres.extend(std::iter::repeat_n(s, 5000));
+            }),
+            "more than the",
+        ),
+        (
+            "object_voxels wrong",
+            &tight,
+            Box::new(|t| t.object_voxels += 1),
+            "object_voxels",
+        ),
+        (
+            "error_percent wrong",
+            &tight,
+            Box::new(|t| t.levels[0].error_percent += 1.0),
+            "level 0: error_percent",
+        ),
+        (
+            "error_percent NaN",
+            &tight,
+            Box::new(|t| t.levels[1].error_percent = f64::NAN),
+            "level 1: error_percent",
+        ),
+        (
+            "extra_voxels wrong",
+            &tight,
+            Box::new(|t| t.levels[1].extra_voxels += 1),
+            "level 1: the file claims",
+        ),
+        (
+            "factor 0",
+            &extended,
+            Box::new(|t| t.factor = 0),
+            "factor 0",
+        ),
+        (
+            "factor 2⁶⁴−1",
+            &extended,
+            Box::new(|t| t.factor = usize::MAX),
+            "factor",
+        ),
+        (
+            "version 2",
+            &tight,
+            Box::new(|t| t.version = 2),
+            "version 2",
+        ),
+        (
+            "dims of another grid",
+            &tight,
+            Box::new(|t| t.dims = vec![12, 12, 13]),
+            "tree is for a grid",
+        ),
+    ];
+    assert!(cases.len() >= 25);
+    let mut missed = Vec::new();
+    for (what, tree, tamper, phrase) in &cases {
+        let mut t = (*tree).clone();
+        tamper(&mut t);
+        let start = std::time::Instant::now();
+        let r = hdma::verify::verify(&t, &grid);
+        let took = start.elapsed();
+        let text = r.problems.join("; ");
+        if r.ok() || !text.contains(phrase) || took > std::time::Duration::from_secs(1) {
+            missed.push(format!("{what}: ok={} in {took:?}: {text}", r.ok()));
+        }
+    }
+    assert!(
+        missed.is_empty(),
+        "{} missed:\n{}",
+        missed.len(),
+        missed.join("\n")
+    );
+}
