@@ -789,7 +789,19 @@ fn print_summary(
 fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
     let tree = hdma::verify::read_tree(tree_path)?;
     let (grid, name, _) = load(input, None, false)?;
-    let rep = hdma::verify::verify(&tree, &grid);
+    // A bounded mesh's leaves grow past their r2 to hold the surface (by under a voxel).
+    let mesh = input
+        .input
+        .as_ref()
+        .is_some_and(|p| hdma::mesh::is_mesh_path(p));
+    let opts = hdma::verify::VerifyOptions {
+        leaf_growth: if mesh && !input.mesh.centre_only {
+            hdma::verify::MESH_LEAF_GROWTH
+        } else {
+            0.0
+        },
+    };
+    let rep = hdma::verify::verify_with(&tree, &grid, &opts);
     println!("{} against {name}:", tree_path.display());
     println!(
         "{:>5} {:>9} {:>10} {:>9} {:>9} {:>11} {:>13}",

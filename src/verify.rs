@@ -25,6 +25,9 @@ pub const NEST_TOL: f64 = 1e-7;
 /// (a root's radius is below 2N even for grown trees with leaves past the grid).
 pub const MAX_REACH: usize = 4;
 
+/// The most lattice rows per grid voxel a level's spheres may cross (see [`verify`]).
+pub const MAX_ROWS_PER_VOXEL: f64 = 256.0;
+
 /// The most levels a tree may have (a real tree has about log₂ of the largest extent).
 pub const MAX_LEVELS: usize = 128;
 
@@ -377,9 +380,22 @@ pub fn leaf_radius(r2: i64, d: usize) -> Option<f64> {
     None
 }
 
+/// How much a leaf's radius may exceed the radius of its `r2` in a tree of a bounded mesh:
+/// the bound grows a sphere only for surface voxels whose centre it holds, to reach every
+/// piece of surface within half a voxel diagonal (√3/2, plus padding) of that centre.
+pub const MESH_LEAF_GROWTH: f64 = 1.0;
+
+/// What [`verify_with`] allows beyond the strictest reading.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VerifyOptions {
+    /// How far, in voxels, a leaf's radius may exceed its `r2`'s ([`MESH_LEAF_GROWTH`] for a
+    /// tree of a bounded mesh; 0: it must match exactly). Never less.
+    pub leaf_growth: f64,
+}
+
 /// The bounds every field of a tree must keep before anything is rasterized: each problem
 /// names the level, the sphere and the field. Empty when the tree can be checked.
-fn field_problems(tree: &SphereTree, grid: &Grid) -> Vec<String> {
+fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<String> {
     let mut p = Vec::new();
     let d = grid.d();
     let n = grid.dims().iter().copied().max().unwrap_or(1);
@@ -447,6 +463,28 @@ fn field_problems(tree: &SphereTree, grid: &Grid) -> Vec<String> {
             ));
         }
         let leaves = li == last && level.scale == 1 && !budget;
+        // The work of counting a level: one row per lattice row a sphere crosses. Real trees
+        // stay below 4 rows per grid voxel (leaves of bunny-64, Al.100, Torus_Knot-64);
+        // radii inflated to the bound would make it quadratic in the grid.
+        let rows: f64 = level
+            .spheres
+            .iter()
+            .map(|s| {
+                let r = if s.radius.is_finite() {
+                    s.radius.clamp(0.0, reach)
+                } else {
+                    reach
+                };
+                (2.0 * r + 3.0).powi(d.saturating_sub(1) as i32)
+            })
+            .sum();
+        let most = MAX_ROWS_PER_VOXEL * grid.len() as f64 + 65536.0;
+        if rows > most {
+            p.push(format!(
+                "level {li}: the spheres cross {rows:.0} lattice rows, more than {MAX_ROWS_PER_VOXEL} per grid voxel (radii far too large for this grid)"
+            ));
+            continue;
+        }
         for (si, s) in level.spheres.iter().enumerate() {
             let at = format!("level {li} sphere {si}");
             if s.center.len() != d {
@@ -523,8 +561,9 @@ fn field_problems(tree: &SphereTree, grid: &Grid) -> Vec<String> {
                         ));
                     }
                 }
+                let tol = 1e-9 * (1.0 + s.radius.abs());
                 match leaf_radius(s.r2, d) {
-                    Some(r) if (s.radius - r).abs() <= 1e-9 * (1.0 + r) => {}
+                    Some(r) if s.radius >= r - tol && s.radius <= r + opts.leaf_growth + tol => {}
                     Some(r) => p.push(format!(
                         "{at}: radius {} does not match r2 {} (its lattice points need radius {r})",
                         s.radius, s.r2
@@ -537,8 +576,13 @@ fn field_problems(tree: &SphereTree, grid: &Grid) -> Vec<String> {
     p
 }
 
-/// Checks `tree` against the input `grid`.
+/// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.
 pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
+    verify_with(tree, grid, &VerifyOptions::default())
+}
+
+/// [`verify`] with the allowances of `opts` (a tree of a bounded mesh).
+pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Report {
     let mut problems = Vec::new();
     let d = grid.d();
     if tree.dims != grid.dims() {
@@ -552,7 +596,7 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
         return Report::unusable("tree has no level".into());
     }
     // Bounds first: nothing below loops over an input-controlled range unless it is bounded.
-    let bounds = field_problems(tree, grid);
+    let bounds = field_problems(tree, grid, opts);
     if !bounds.is_empty() {
         let mut r = Report::unusable(bounds.join("; "));
         r.problems = bounds;

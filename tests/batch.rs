@@ -567,11 +567,20 @@ fn cleanup_removes_only_abandoned_own_temporaries() {
             f.set_modified(old).unwrap();
         }
     }
-    let ours = ["a.json".to_string(), "a.sph".to_string()].into();
-    clean_stale_temps(d, &ours, TEMP_GRACE);
+    // A robot's temporary folder of a dead process goes whole; a live one stays.
+    let dead_dir = d.join(format!(".arm.hdma-tmp.{host}.{ns}.{dead_pid}.{tok}"));
+    let live_dir = d.join(format!(".arm.hdma-tmp.{host}.{ns}.1.{tok}"));
+    for p in [&dead_dir, &live_dir] {
+        std::fs::create_dir_all(p.join("links")).unwrap();
+        std::fs::write(p.join("links/x.json"), b"{}").unwrap();
+    }
+    let ours = ["a.json".to_string(), "a.sph".to_string(), "arm".to_string()].into();
+    let removed = clean_stale_temps(d, &ours, TEMP_GRACE);
     for (n, _, removed) in &cases {
         assert_eq!(!d.join(n).exists(), *removed, "{n}");
     }
+    assert!(!dead_dir.exists() && live_dir.join("links/x.json").exists());
+    assert_eq!(removed.len(), 4, "{removed:?}");
 }
 
 /// Issue 13, special files and arguments: a symlink loop and a FIFO with a volume's
@@ -635,4 +644,102 @@ fn folders_with_loops_and_fifos_and_absurd_jobs() {
         "hdma: error: --jobs 18446744073709551615: give 1 to 64 inputs to read ahead\n"
     );
     assert!(!o2.exists());
+}
+
+/// Every file of an out-dir but the summaries, with its bytes.
+fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| !n.starts_with("summary"))
+        .map(|n| (n.clone(), std::fs::read(dir.join(&n)).unwrap()))
+        .collect()
+}
+
+/// Issue 13, faults and concurrency: a batch (two formats per item) killed at 20 random
+/// moments and rerun ends byte-identical to a clean run with no stray file; two batches at
+/// once on one out-dir, and two shards at once, lose and mix nothing.
+#[test]
+fn killed_and_concurrent_batches_end_identical_to_a_clean_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut args: Vec<String> = [
+        "ball:10",
+        "ball:13",
+        "torus:16",
+        "box:9",
+        "balls:20",
+        "ring:14x18",
+    ]
+    .iter()
+    .map(|s| format!("shape:{s}"))
+    .collect();
+    args.extend(["--format", "flat", "--backend", "cpu"].map(String::from));
+    let run_in = |out: &Path, extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_hdma"));
+        c.arg("batch")
+            .args(&args)
+            .arg("--out-dir")
+            .arg(out)
+            .args(extra);
+        c.stdout(Stdio::null()).stderr(Stdio::null());
+        c
+    };
+    let clean = d.join("clean");
+    let t = Instant::now();
+    assert!(run_in(&clean, &[]).status().unwrap().success());
+    let took = t.elapsed();
+    let reference = all_files(&clean);
+    assert_eq!(reference.len(), 18, "{:?}", reference.keys());
+
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    eprintln!("kill seed {seed}");
+    let mut x = seed | 1;
+    let mut rand = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let killed = d.join("killed");
+    for _ in 0..20 {
+        let mut child = run_in(&killed, &[]).spawn().unwrap();
+        let wait = rand() % (took.as_micros() as u64 + 1);
+        std::thread::sleep(Duration::from_micros(wait));
+        let _ = child.kill();
+        child.wait().unwrap();
+    }
+    assert!(run_in(&killed, &[]).status().unwrap().success());
+    let after = all_files(&killed);
+    assert_eq!(
+        after.keys().collect::<Vec<_>>(),
+        reference.keys().collect::<Vec<_>>(),
+        "stray or missing files (seed {seed})"
+    );
+    assert!(
+        after == reference,
+        "outputs differ from a clean run (seed {seed})"
+    );
+
+    // Two batches at once on one out-dir; two shards at once on another.
+    for (name, extra) in [
+        ("twice", [[].as_slice(), [].as_slice()]),
+        (
+            "shards",
+            [["--shard", "1/2"].as_slice(), ["--shard", "2/2"].as_slice()],
+        ),
+    ] {
+        let out = d.join(name);
+        let mut a = run_in(&out, extra[0]).spawn().unwrap();
+        let mut b = run_in(&out, extra[1]).spawn().unwrap();
+        assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+        assert!(
+            all_files(&out) == reference,
+            "{name}: outputs differ from a clean run"
+        );
+    }
 }

@@ -927,7 +927,127 @@ fn catalogue() -> Vec<Case> {
     ]
     .into_iter()
     .chain(trust_entries(&obj))
+    .chain(verify_entries(&tree_of_ball))
     .collect()
+}
+
+/// `verify` of a tampered copy of a real tree (ball:8): exit 1, the problem on stdout.
+fn verify_entries(tree: &[u8]) -> Vec<Case> {
+    let t: serde_json::Value = serde_json::from_slice(tree).unwrap();
+    let last = t["levels"].as_array().unwrap().len() - 1;
+    let tampered =
+        |name: &'static str, edit: &dyn Fn(&mut serde_json::Value), line: String| -> Case {
+            let mut t = t.clone();
+            edit(&mut t);
+            run_case(
+                name,
+                vec![("t.json", serde_json::to_vec(&t).unwrap())],
+                &["verify", "{dir}/t.json", "--shape", "ball:8"],
+                1,
+                "",
+                &[],
+                Box::leak(line.into_boxed_str()),
+            )
+        };
+    vec![
+        tampered(
+            "verify: root 10¹² voxels away",
+            &|t| {
+                t["levels"][0]["spheres"][0]["center"][0] = 1e12.into();
+                t["levels"][0]["spheres"][0]["radius"] = 1.0000000001e12.into();
+            },
+            "problem: level 0 sphere 0: center[0] = 1000000000000 lies outside the grid's reach [-40, 48]".into(),
+        ),
+        tampered(
+            "verify: leaf r2 near 2^63",
+            &|t| t["levels"][last]["spheres"][0]["r2"] = (i64::MAX - 1).into(),
+            format!("problem: level {last} sphere 0: r2 9223372036854775806 out of range [0, 1600]"),
+        ),
+        tampered(
+            "verify: leaf radius 0",
+            &|t| t["levels"][last]["spheres"][1]["radius"] = 0.0.into(),
+            format!("problem: level {last} sphere 1: radius 0 out of range (0, 40]"),
+        ),
+        tampered(
+            "verify: leaf radius that does not match r2",
+            &|t| {
+                let r = t["levels"][last]["spheres"][1]["radius"].as_f64().unwrap();
+                t["levels"][last]["spheres"][1]["radius"] = (r + 0.25).into();
+            },
+            {
+                let s = &t["levels"][last]["spheres"][1];
+                let r = s["radius"].as_f64().unwrap();
+                format!(
+                    "problem: level {last} sphere 1: radius {} does not match r2 {} (its lattice points need radius {r})",
+                    r + 0.25,
+                    s["r2"]
+                )
+            },
+        ),
+        tampered(
+            "verify: object_voxels wrong",
+            &|t| t["object_voxels"] = 7.into(),
+            "problem: object_voxels: the file claims 7, the input has 208".into(),
+        ),
+        tampered(
+            "verify: level scale 0",
+            &|t| t["levels"][0]["scale"] = 0.into(),
+            "problem: level 0: scale 0 out of range".into(),
+        ),
+        tampered(
+            "verify: factor 0",
+            &|t| t["factor"] = 0.into(),
+            "problem: factor 0: expected 2 to 16 for this grid".into(),
+        ),
+        tampered(
+            "verify: 200 levels",
+            &|t| {
+                let l = t["levels"][0].clone();
+                t["levels"]
+                    .as_array_mut()
+                    .unwrap()
+                    .extend(std::iter::repeat_n(l, 200));
+            },
+            format!("problem: {} levels: at most 128 are accepted", last + 201),
+        ),
+        tampered(
+            "verify: a root with a parent",
+            &|t| t["levels"][0]["spheres"][0]["parent"] = 0.into(),
+            "problem: level 0 sphere 0 has a parent".into(),
+        ),
+        tampered(
+            "verify: error_percent wrong",
+            &|t| {
+                let e = t["levels"][0]["error_percent"].as_f64().unwrap();
+                t["levels"][0]["error_percent"] = (e + 1.0).into();
+            },
+            {
+                let e = t["levels"][0]["error_percent"].as_f64().unwrap();
+                format!(
+                    "problem: level 0: error_percent: the file claims {}, the spheres give {e}",
+                    e + 1.0
+                )
+            },
+        ),
+        run_case(
+            "verify: the tree is a character device",
+            vec![],
+            &["verify", "/dev/zero", "--shape", "ball:8"],
+            2,
+            "/dev/zero: not a regular file (a character device)",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch manifest naming a character device",
+            vec![("m.txt", b("/dev/zero\n"))],
+            &["batch", "{dir}/m.txt", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "/dev/zero: not a volume and not a text manifest: not a regular file (a character device)",
+            &[],
+            "",
+        ),
+    ]
 }
 
 /// `arg` with every `{dir}` replaced by `dir` (paths may be any bytes).

@@ -122,8 +122,8 @@ pub fn write_atomic(
     write(&mut w)?;
     let file = w
         .into_inner()
-        .map_err(|e| Error::io(&tmp, e.into_error()))?;
-    file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        .map_err(|e| temp_error(path, &tmp, e.into_error()))?;
+    file.sync_all().map_err(|e| temp_error(path, &tmp, e))?;
     drop(file);
     if overwrite {
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
@@ -146,6 +146,16 @@ pub fn write_atomic(
     guard.disarm();
     sync_dir(path);
     Ok(())
+}
+
+/// A failure while writing the temporary file of `path` (a full disk, say): named by the output
+/// the user asked for, with the temporary file's name.
+fn temp_error(path: &Path, tmp: &Path, e: std::io::Error) -> Error {
+    let name = tmp.file_name().unwrap_or_default().to_string_lossy();
+    Error::io(
+        path,
+        std::io::Error::new(e.kind(), format!("{e} (writing its temporary file {name})")),
+    )
 }
 
 /// Writes into a character device or FIFO in place. A FIFO without a reader is an error, not
@@ -229,8 +239,8 @@ pub fn stage(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> R
     write(&mut w)?;
     let file = w
         .into_inner()
-        .map_err(|e| Error::io(&tmp, e.into_error()))?;
-    file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        .map_err(|e| temp_error(path, &tmp, e.into_error()))?;
+    file.sync_all().map_err(|e| temp_error(path, &tmp, e))?;
     Ok(Staged {
         tmp: guard,
         path: path.to_path_buf(),
@@ -370,6 +380,19 @@ fn pid_namespace() -> String {
         .unwrap_or_else(|| "0".into())
 }
 
+/// A fresh temporary name for `name` in its folder: `.NAME.hdma-tmp.HOST.NS.PID.TOKEN`
+/// (what [`clean_stale_temps`] recognises; a folder of that name is removed whole).
+pub fn temp_name(name: &std::ffi::OsStr) -> std::ffi::OsString {
+    let (host, ns, pid) = owner();
+    let mut t = std::ffi::OsString::from(".");
+    t.push(name);
+    t.push(format!(
+        "{TEMP_MARK}{host}.{ns}.{pid}.{:016x}",
+        rand::random::<u64>()
+    ));
+    t
+}
+
 /// This process's `(HOST, NS, PID)` fields of a temporary file's name.
 pub fn temp_owner() -> (String, String, u32) {
     owner()
@@ -478,7 +501,7 @@ pub fn clean_stale_temps(
         let Ok(meta) = path.symlink_metadata() else {
             continue;
         };
-        if !meta.is_file() {
+        if !meta.is_file() && !meta.is_dir() {
             continue;
         }
         let here = h == host && n == ns;
@@ -489,7 +512,15 @@ pub fn clean_stale_temps(
             .and_then(|t| t.elapsed().ok())
             .is_some_and(|age| age > grace);
         let mine = here && pid == me;
-        if !mine && (dead || old) && std::fs::remove_file(&path).is_ok() {
+        if mine || !(dead || old) {
+            continue;
+        }
+        let gone = if meta.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        if gone.is_ok() {
             removed.push(path);
         }
     }

@@ -457,8 +457,9 @@ pub fn spherize_robot<B: Backend>(
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "robot".into());
-    let tmp = parent.join(format!(".{dname}.hdma-tmp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
+    // Host, PID namespace, PID and a random token: never another process's folder.
+    let tmp = parent.join(crate::io::atomic::temp_name(std::ffi::OsStr::new(&dname)));
+    std::fs::create_dir(&tmp).map_err(|e| Error::io(&tmp, e))?;
     let result = (|| -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(tmp.join("links")).map_err(|e| Error::io(&tmp, e))?;
         let mut files = Vec::new();
@@ -512,7 +513,7 @@ pub fn spherize_robot<B: Backend>(
             return Err(e);
         }
     };
-    let old = parent.join(format!(".{dname}.hdma-old-{}", std::process::id()));
+    let old = parent.join(crate::io::atomic::temp_name(std::ffi::OsStr::new(&dname)));
     if out_dir.exists() {
         // Empty, or replaced with --force (checked above).
         std::fs::rename(out_dir, &old).map_err(|e| Error::io(out_dir, e))?;
