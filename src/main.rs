@@ -363,9 +363,29 @@ fn error_line(e: &anyhow::Error) -> String {
     line
 }
 
+/// Refuses a `WGPU_BACKEND` naming no backend wgpu knows (wgpu would silently ignore it and
+/// find no adapter).
+fn check_wgpu_backend() -> Result<()> {
+    const KNOWN: &[&str] = &[
+        "vulkan", "vk", "metal", "mtl", "dx12", "d3d12", "gl", "gles", "opengl", "webgpu", "noop",
+    ];
+    let Ok(v) = std::env::var("WGPU_BACKEND") else {
+        return Ok(());
+    };
+    for name in v.split(',').map(|s| s.trim().to_ascii_lowercase()) {
+        if !name.is_empty() && !KNOWN.contains(&name.as_str()) {
+            bail!(
+                "WGPU_BACKEND={v:?}: unknown backend {name:?} (hdma's GPU path is built for vulkan; set WGPU_BACKEND=vulkan or unset it)"
+            );
+        }
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<i32> {
     // A malformed HDMA_MEMORY_LIMIT is the user's setting, not a fault of any input.
     hdma::limits::env_budget()?;
+    check_wgpu_backend()?;
     // No command: `hdma build` with its defaults (the built-in object).
     let command = match cli.command {
         Some(c) => c,

@@ -395,17 +395,22 @@ pub struct VerifyOptions {
 
 /// The bounds every field of a tree must keep before anything is rasterized: each problem
 /// names the level, the sphere and the field. Empty when the tree can be checked.
-fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<String> {
+fn field_problems(
+    tree: &SphereTree,
+    grid: &Grid,
+    opts: &VerifyOptions,
+) -> (Vec<String>, Vec<String>) {
     let mut p = Vec::new();
+    let mut soft = Vec::new();
     let d = grid.d();
     let n = grid.dims().iter().copied().max().unwrap_or(1);
     let reach = (MAX_REACH * n + 8) as f64;
     let max_r2 = (reach * reach) as i64;
     if tree.version != 1 {
-        p.push(format!("version {}: only version 1 is known", tree.version));
+        soft.push(format!("version {}: only version 1 is known", tree.version));
     }
     if tree.factor < 2 || tree.factor > n.max(2) * 2 {
-        p.push(format!(
+        soft.push(format!(
             "factor {}: expected 2 to {} for this grid",
             tree.factor,
             n.max(2) * 2
@@ -413,7 +418,7 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
     }
     let object = grid.count() as u64;
     if tree.object_voxels != object {
-        p.push(format!(
+        soft.push(format!(
             "object_voxels: the file claims {}, the input has {object}",
             tree.object_voxels
         ));
@@ -423,7 +428,7 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
             "{} levels: at most {MAX_LEVELS} are accepted",
             tree.levels.len()
         ));
-        return p;
+        return (p, soft);
     }
     let budget = tree.max_spheres.is_some();
     let last = tree.levels.len().saturating_sub(1);
@@ -457,7 +462,7 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
             continue;
         }
         if !level.error_percent.is_finite() || level.error_percent < 0.0 {
-            p.push(format!(
+            soft.push(format!(
                 "level {li}: error_percent {} is not a percentage",
                 level.error_percent
             ));
@@ -503,11 +508,14 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
                     ));
                 }
             }
-            if !s.radius.is_finite() || s.radius <= 0.0 || s.radius > reach {
+            if !s.radius.is_finite() || s.radius < 0.0 || s.radius > reach {
                 p.push(format!(
                     "{at}: radius {} out of range (0, {reach}]",
                     s.radius
                 ));
+            } else if s.radius == 0.0 {
+                // Bounded, so the checks below still run (and say what it breaks).
+                soft.push(format!("{at}: radius 0 out of range (0, {reach}]"));
             }
             if s.grid.len() != d
                 || s.grid
@@ -531,14 +539,14 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
                     tree.levels[li - 1].spheres.len()
                 };
                 if ps.len() > above || ps.iter().any(|&q| q as usize >= above) {
-                    p.push(format!("{at}: dag_parents out of range"));
+                    soft.push(format!("{at}: dag_parents out of range"));
                 }
             }
             if leaves {
                 // A leaf is the open ball |q − grid|² < r2 around an object voxel, and its
                 // radius holds exactly that ball's lattice points.
                 if s.r2 < 1 {
-                    p.push(format!(
+                    soft.push(format!(
                         "{at}: leaf r2 {} (a leaf holds its voxel: r2 ≥ 1)",
                         s.r2
                     ));
@@ -555,7 +563,7 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
                         .map(|a| if a < d { s.grid[a] as usize } else { 0 })
                         .collect();
                     if !grid.get(g[0] + d3[0] * (g[1] + d3[1] * g[2])) {
-                        p.push(format!(
+                        soft.push(format!(
                             "{at}: leaf grid {:?} is not an object voxel",
                             s.grid
                         ));
@@ -564,16 +572,16 @@ fn field_problems(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Vec<S
                 let tol = 1e-9 * (1.0 + s.radius.abs());
                 match leaf_radius(s.r2, d) {
                     Some(r) if s.radius >= r - tol && s.radius <= r + opts.leaf_growth + tol => {}
-                    Some(r) => p.push(format!(
+                    Some(r) => soft.push(format!(
                         "{at}: radius {} does not match r2 {} (its lattice points need radius {r})",
                         s.radius, s.r2
                     )),
-                    None => p.push(format!("{at}: r2 {} has no leaf radius", s.r2)),
+                    None => soft.push(format!("{at}: r2 {} has no leaf radius", s.r2)),
                 }
             }
         }
     }
-    p
+    (p, soft)
 }
 
 /// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.
@@ -596,12 +604,13 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
         return Report::unusable("tree has no level".into());
     }
     // Bounds first: nothing below loops over an input-controlled range unless it is bounded.
-    let bounds = field_problems(tree, grid, opts);
+    let (bounds, soft) = field_problems(tree, grid, opts);
     if !bounds.is_empty() {
         let mut r = Report::unusable(bounds.join("; "));
-        r.problems = bounds;
+        r.problems = bounds.into_iter().chain(soft).collect();
         return r;
     }
+    problems.extend(soft);
     let object = grid.count() as u64;
     let extended = tree.algorithm == Algorithm::Extended || tree.nested;
     // G3: the leaves, as discrete open balls, reconstruct the input exactly.

@@ -742,4 +742,37 @@ fn killed_and_concurrent_batches_end_identical_to_a_clean_run() {
             "{name}: outputs differ from a clean run"
         );
     }
+    // One of two concurrent batches in another PID namespace, where `unshare` works (root):
+    // its PIDs mean nothing here, and neither run may take the other's temporaries for dead.
+    let unshare_works = Command::new("unshare")
+        .args(["-p", "-f", "--mount-proc", "true"])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if unshare_works {
+        let out = d.join("namespaces");
+        let mut a = Command::new("unshare")
+            .args([
+                "-p",
+                "-f",
+                "--mount-proc",
+                env!("CARGO_BIN_EXE_hdma"),
+                "batch",
+            ])
+            .args(&args)
+            .arg("--out-dir")
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut b = run_in(&out, &[]).spawn().unwrap();
+        assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+        assert!(
+            all_files(&out) == reference,
+            "PID namespaces: outputs differ from a clean run"
+        );
+    } else {
+        eprintln!("unshare -p does not work here: the PID-namespace case is skipped");
+    }
 }

@@ -318,6 +318,41 @@ fn trust_entries(obj: &[u8]) -> Vec<Case> {
             &["--resolution", "1000"],
             "{dir}/cube.obj: not enough memory: voxelizing at 1002x1002x1002 voxels needs about 959.4 MiB of host memory; 100.0 MiB is the limit HDMA_MEMORY_LIMIT=100M",
         ),
+        // ---- messages that name the real problem
+        bad_file(
+            "vol header with a UTF-8 byte-order mark",
+            "bom.vol",
+            [b"\xef\xbb\xbf".to_vec(), vol(4, 4, 4, 2, obj)].concat(),
+            &[],
+            "{dir}/bom.vol: the header starts with a UTF-8 byte-order mark (EF BB BF): save it without one",
+        ),
+        bad_file(
+            "vol header value with a NUL byte",
+            "nul.vol",
+            [b"X: 4\0\nY: 4\nZ: 4\nVersion: 2\n.\n".to_vec(), obj.to_vec()].concat(),
+            &[],
+            "{dir}/nul.vol: header line 1 holds a NUL byte (at column 5)",
+        ),
+        bad_file(
+            "pgm3d with a UTF-8 byte-order mark",
+            "bom.pgm3d",
+            b("\u{feff}P2-3D\n2 2 2\n1\n1 1 1 1 1 1 1 1\n"),
+            &[],
+            "{dir}/bom.pgm3d: the file starts with a UTF-8 byte-order mark (EF BB BF) before P2-3D or P3D: save it without one",
+        ),
+        {
+            let mut c = run_case(
+                "unknown WGPU_BACKEND",
+                vec![],
+                &["build", "--shape", "ball:8", "--backend", "cpu"],
+                2,
+                "WGPU_BACKEND=\"vulcan\": unknown backend \"vulcan\" (hdma's GPU path is built for vulkan; set WGPU_BACKEND=vulkan or unset it)",
+                &[],
+                "",
+            );
+            c.env = vec![("WGPU_BACKEND", "vulcan")];
+            c
+        },
         // ---- arguments checked before any work
         bad_file(
             "build --branch 0 before the read",

@@ -48,6 +48,12 @@ pub fn parse_pgm3d(path: &Path, bytes: &[u8]) -> Result<Image> {
 }
 
 fn bad_magic(path: &Path, m: &[u8], want: &str) -> Error {
+    if m.starts_with(b"\xef\xbb\xbf") {
+        return Error::format(
+            path,
+            format!("the file starts with a UTF-8 byte-order mark (EF BB BF) before {want}: save it without one"),
+        );
+    }
     if m.is_empty() {
         return Error::format(
             path,

@@ -45,6 +45,12 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     if bytes.is_empty() {
         return Err(Error::format(path, "the file is empty"));
     }
+    if bytes.starts_with(b"\xef\xbb\xbf") {
+        return Err(Error::format(
+            path,
+            "the header starts with a UTF-8 byte-order mark (EF BB BF): save it without one",
+        ));
+    }
     let mut fields: Vec<(String, String)> = Vec::new();
     let mut pos = 0;
     for lineno in 1..=MAX_HEADER_LINES + 1 {
@@ -60,6 +66,15 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
         };
         let raw = &window[..nl];
         let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
+        if let Some(at) = raw.iter().position(|&b| b == 0) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "header line {lineno} holds a NUL byte (at column {})",
+                    at + 1
+                ),
+            ));
+        }
         pos += nl + 1;
         if raw == b"." {
             return Ok(Header {
