@@ -231,7 +231,7 @@ const MAX_HEADER_BYTES: u64 = ((MAX_HEADER_LINES + 2) * (MAX_LINE + 2)) as u64;
 fn read_declared(path: &Path, long: bool, bytes_per_voxel: usize) -> Result<Vec<u8>> {
     let (head, size) = super::read_prefix(path, MAX_HEADER_BYTES)?;
     let info = check_header(path, &head, long)?;
-    if !(info.version == 3 && !long) {
+    if info.version != 3 || long {
         let expected = checked_bytes(path, info.n, bytes_per_voxel)?;
         let found = size.saturating_sub(info.data_offset as u64);
         if found != expected as u64 {
