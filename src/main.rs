@@ -3,7 +3,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use hdma::backend::{Backend, CpuBackend};
 use hdma::cpu::edt::Border;
-use hdma::io::{check_writable, read_image, same_file, write_atomic, ReadOptions};
+use hdma::io::{check_writable, read_image, same_file, stage_output, write_atomic, ReadOptions};
 use hdma::tree::{build, Algorithm, BuildOptions, BuildStats, SphereTree};
 use hdma::volume::{coords, Grid};
 use std::path::{Path, PathBuf};
@@ -598,10 +598,12 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 hdma::tree::recount(&mut tree, &grid);
             }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
-            // One format's failure costs no other: each is written or reported on its own.
+            // All or nothing: every format is written to its temporary file first; only when
+            // all of them are complete are they put in place (a device or FIFO output is
+            // written through at once). One failure leaves no output of this build.
             let sph = prepare_sph(&tree, &outputs, export, &world);
             let mut failed = Vec::new();
-            let mut wrote = Vec::new();
+            let mut staged = Vec::new();
             for (format, o) in &outputs {
                 let r = match (&sph, *format) {
                     (Err(e), hdma::export::Format::Sph) => {
@@ -618,8 +620,30 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     ),
                 };
                 match r {
-                    Ok(()) => wrote.push(o),
+                    Ok(s) => staged.push((o, s)),
                     Err(e) => failed.push(e),
+                }
+            }
+            let mut wrote = Vec::new();
+            if failed.is_empty() {
+                for (o, s) in staged {
+                    match s.map(|s| s.commit()).transpose() {
+                        Ok(_) => wrote.push(o),
+                        Err(e) => failed.push(e.into()),
+                    }
+                }
+            } else if outputs.len() > 1 {
+                let names: Vec<String> = staged
+                    .iter()
+                    .filter(|(_, s)| s.is_some())
+                    .map(|(o, _)| o.display().to_string())
+                    .collect();
+                drop(staged);
+                if !names.is_empty() {
+                    eprintln!(
+                        "hdma: not written (all formats or none): {}",
+                        names.join(", ")
+                    );
                 }
             }
             print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
@@ -1084,7 +1108,7 @@ fn write_output(
     export: &ExportArgs,
     world: &hdma::export::World,
     sph: Option<&hdma::export::sph::SphTree>,
-) -> Result<()> {
+) -> Result<Option<hdma::io::Staged>> {
     use hdma::export::{self, Format};
     let name = path
         .file_stem()
@@ -1094,21 +1118,23 @@ fn write_output(
     match format {
         Format::Json => {
             let placed = (*world != export::World::default()).then_some(world);
-            write_atomic(path, force, |w| {
+            Ok(stage_output(path, force, |w| {
                 export::write_tree_json(w, path, tree, placed)
-            })?
+            })?)
         }
         Format::Sph => {
             let Some(t) = sph else {
                 bail!("internal: the .sph tree was not prepared");
             };
-            write_atomic(path, force, |w| export::sph::write_sph(w, path, t))?;
+            Ok(stage_output(path, force, |w| {
+                export::sph::write_sph(w, path, t)
+            })?)
         }
         Format::Flat | Format::Urdf | Format::Obj => {
             // The finest level: the leaves, or with --max-spheres K the best set of at most K.
             let level = export::choose_level(tree, tree.max_spheres)?;
             let spheres = export::level_spheres(tree, level, world)?;
-            write_atomic(path, force, |w| match format {
+            Ok(stage_output(path, force, |w| match format {
                 Format::Flat => export::flat::write_flat(w, path, &spheres),
                 Format::Urdf => {
                     let robot = export.robot_name.as_deref().unwrap_or(&name);
@@ -1116,10 +1142,9 @@ fn write_output(
                     export::urdf::write_urdf_named(w, path, robot, link, &spheres)
                 }
                 _ => export::obj::write_obj_detail(w, path, &spheres, export.obj_detail),
-            })?;
+            })?)
         }
     }
-    Ok(())
 }
 
 /// Mesh inputs: voxelization options (also the world voxel size of the exports).

@@ -523,9 +523,18 @@ fn cli_build_formats() {
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("big.sph") && e.contains("lines"), "{e}");
-    // One format's failure costs no other: the JSON is written, the .sph is not.
-    assert!(big.exists());
+    // All formats or none: the .sph fails, so the JSON is not written either.
+    assert!(
+        e.contains("not written (all formats or none)") && e.contains("big.json"),
+        "{e}"
+    );
+    assert!(!big.exists());
     assert!(!dir.path().join("big.sph").exists());
+    assert!(std::fs::read_dir(dir.path()).unwrap().all(|f| !f
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains(".hdma-tmp.")));
     let o = hdma(&[
         "build",
         "--backend",

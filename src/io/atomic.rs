@@ -200,17 +200,58 @@ fn write_through(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) 
 pub struct Staged {
     tmp: TempGuard,
     path: PathBuf,
+    /// Replace an existing file (else the commit refuses one that appeared meanwhile).
+    overwrite: bool,
 }
 
 impl Staged {
     /// Renames the temporary file onto its output.
     pub fn commit(self) -> Result<()> {
         let tmp = self.tmp.0.clone().expect("a staged file has a temporary");
-        std::fs::rename(&tmp, &self.path).map_err(|e| Error::io(&self.path, e))?;
+        let path = self.path.as_path();
+        if self.overwrite {
+            std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
+        } else {
+            match std::fs::hard_link(&tmp, path) {
+                Ok(()) => {
+                    let _ = std::fs::remove_file(&tmp);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    return Err(exists(path))
+                }
+                Err(_) => {
+                    if path.symlink_metadata().is_ok() {
+                        return Err(exists(path));
+                    }
+                    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
+                }
+            }
+        }
         self.tmp.disarm();
-        sync_dir(&self.path);
+        sync_dir(path);
         Ok(())
     }
+}
+
+/// [`write_atomic`] in two steps, for outputs that must appear together: the file is written
+/// to its temporary name now (`Some`, put in place by [`Staged::commit`]); a character device
+/// or FIFO is written through at once (`None`: nothing to commit, nothing to undo).
+pub fn stage_output(
+    path: &Path,
+    overwrite: bool,
+    write: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<Option<Staged>> {
+    let real = match target(path)? {
+        Target::Stream(_) => return write_through(path, write).map(|()| None),
+        Target::Regular(real) => {
+            if !overwrite {
+                return Err(exists(path));
+            }
+            real
+        }
+        Target::Missing => path.to_path_buf(),
+    };
+    write_staged(&real, overwrite, write).map(Some)
 }
 
 /// Writes and fsyncs the temporary file of `path` (replaced on [`Staged::commit`]). `path`
@@ -233,6 +274,14 @@ pub fn stage(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> R
             ))
         }
     }
+    write_staged(path, true, write)
+}
+
+fn write_staged(
+    path: &Path,
+    overwrite: bool,
+    write: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<Staged> {
     let (tmp, file) = create_temp(path)?;
     let guard = TempGuard(Some(tmp.clone()));
     let mut w = BufWriter::new(file);
@@ -244,6 +293,7 @@ pub fn stage(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> R
     Ok(Staged {
         tmp: guard,
         path: path.to_path_buf(),
+        overwrite,
     })
 }
 

@@ -16,7 +16,7 @@ pub mod pgm;
 pub mod raw;
 pub mod vol;
 
-pub use atomic::{check_writable, same_file, stage, write_atomic, Staged};
+pub use atomic::{check_writable, same_file, stage, stage_output, write_atomic, Staged};
 pub use vol::write_vol;
 
 /// The file extensions [`read_image`] understands (lower case, without the dot).
