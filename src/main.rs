@@ -566,6 +566,17 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             tree_args.check()?;
             let outputs = export.outputs(out.as_deref())?;
             for (_, o) in &outputs {
+                // A killed earlier build of this output leaves its temporary: removed here
+                // (only that output's own, exactly matched, of a process that is gone).
+                if let (Some(dir), Some(name)) = (o.parent(), o.file_name()) {
+                    let dir = if dir.as_os_str().is_empty() {
+                        Path::new(".")
+                    } else {
+                        dir
+                    };
+                    let ours = [name.to_string_lossy().into_owned()].into();
+                    hdma::io::atomic::clean_stale_temps(dir, &ours, hdma::io::atomic::TEMP_GRACE);
+                }
                 check_output(o, &input.input, *force)?;
             }
             let is_mesh = input

@@ -845,3 +845,59 @@ fn verify_catches_every_kind_of_tampering_quickly() {
         missed.join("\n")
     );
 }
+
+/// Issue 13, a killed `build`: killed at 20 random moments (three formats each time), then run
+/// again, the folder holds exactly a clean run's files, byte for byte, and no temporary.
+#[test]
+fn killed_builds_leave_nothing_a_rerun_does_not_clean() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |out: &Path| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_hdma"));
+        c.args([
+            "build",
+            "--shape",
+            "balls:40",
+            "--backend",
+            "cpu",
+            "--force",
+        ])
+        .args([
+            "--format", "json", "--format", "sph", "--format", "flat", "-o",
+        ])
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+        c
+    };
+    let files = |sub: &Path| -> std::collections::BTreeMap<String, Vec<u8>> {
+        std::fs::read_dir(sub)
+            .unwrap()
+            .map(|e| e.unwrap())
+            .map(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                (n, std::fs::read(e.path()).unwrap())
+            })
+            .collect()
+    };
+    let (clean, killed) = (d.join("clean"), d.join("killed"));
+    std::fs::create_dir_all(&clean).unwrap();
+    std::fs::create_dir_all(&killed).unwrap();
+    let t = std::time::Instant::now();
+    assert!(run(&clean.join("t.json")).status().unwrap().success());
+    let took = t.elapsed().as_micros() as u64;
+    let reference = files(&clean);
+    assert_eq!(reference.len(), 3);
+    let mut x = common::seed() | 1;
+    for _ in 0..20 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let mut child = run(&killed.join("t.json")).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_micros(x % (took + 1)));
+        let _ = child.kill();
+        child.wait().unwrap();
+    }
+    assert!(run(&killed.join("t.json")).status().unwrap().success());
+    assert!(files(&killed) == reference, "{:?}", files(&killed).keys());
+}
