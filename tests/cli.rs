@@ -480,10 +480,21 @@ fn special_and_padded_inputs_are_refused_at_once() {
         "expected 512 bytes of voxel data, found {}",
         (4u64 << 30) - header
     );
+    let pgm = d.join("padded.pgm3d");
+    let head = b"P3D\n8 8 8\n255\n";
+    std::fs::write(&pgm, [head.as_slice(), &[1u8; 512]].concat()).unwrap();
+    let f = std::fs::File::options().write(true).open(&pgm).unwrap();
+    f.set_len(4 << 30).unwrap();
+    drop(f);
+    let pgm_msg = format!(
+        "expected 512 bytes of voxel data, found {}",
+        (4u64 << 30) - head.len() as u64
+    );
     for (input, msg) in [
         (&fifo, "not a regular file (a FIFO)"),
         (&zero, "not a regular file (a character device)"),
         (&padded, padded_msg.as_str()),
+        (&pgm, pgm_msg.as_str()),
     ] {
         let t = std::time::Instant::now();
         let r = hdma(&[

@@ -15,12 +15,46 @@ use crate::volume::{Image, Values};
 
 /// Reads a 2-D `.pgm` (`P2` or `P5`).
 pub fn read_pgm(path: &Path) -> Result<Image> {
-    parse_pgm(path, &read_file(path)?)
+    parse_pgm(path, &read_declared(path, b"P5", 2)?)
 }
 
 /// Reads a `.pgm3d` (`P2-3D` or `P3D`).
 pub fn read_pgm3d(path: &Path) -> Result<Image> {
-    parse_pgm3d(path, &read_file(path)?)
+    parse_pgm3d(path, &read_declared(path, b"P3D", 3)?)
+}
+
+/// The longest header read on its own (magic, extents, maxval and comments).
+const MAX_HEADER_BYTES: u64 = 1 << 16;
+/// The most whitespace accepted after binary data (the whole file is read only within it).
+const MAX_TRAILING: u64 = 1 << 16;
+
+/// Reads the file; a binary one (`magic`) whose header says fewer bytes than the file holds
+/// (beyond [`MAX_TRAILING`] bytes of whitespace) is refused after reading the header alone.
+/// Anything the header alone cannot settle is left to the full parse, which names it.
+fn read_declared(path: &Path, magic: &[u8], d: usize) -> Result<Vec<u8>> {
+    let (head, size) = super::read_prefix(path, MAX_HEADER_BYTES)?;
+    let mut c = Cursor { b: &head, pos: 0 };
+    if c.token() == Some(magic) {
+        let dims: Option<Vec<usize>> = (0..d).map(|_| c.token().and_then(parse_value)).collect();
+        let maxval = c.token().and_then(parse_value);
+        // The single whitespace byte after maxval, then the data.
+        if let (Some(dims), Some(maxval), true) = (dims, maxval, c.pos < head.len()) {
+            let offset = c.pos as u64 + 1;
+            let bpv = if maxval > 255 { 2u64 } else { 1 };
+            let expected = dims.iter().try_fold(bpv, |a, &x| a.checked_mul(x as u64));
+            if let Some(expected) = expected {
+                let found = size.saturating_sub(offset);
+                if (1..=65535).contains(&maxval) && found > expected.saturating_add(MAX_TRAILING) {
+                    return Err(size_mismatch(
+                        path,
+                        usize::try_from(expected).unwrap_or(usize::MAX),
+                        usize::try_from(found).unwrap_or(usize::MAX),
+                    ));
+                }
+            }
+        }
+    }
+    read_file(path)
 }
 
 /// Parses the bytes of a 2-D `.pgm`; `path` only names it in errors.
