@@ -280,6 +280,15 @@ fn trust_entries(obj: &[u8]) -> Vec<Case> {
             &[],
             "",
         ),
+        run_case(
+            "-o new/ (a folder that does not exist)",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "{dir}/new/", "--backend", "cpu"],
+            2,
+            "{dir}/new/: cannot write the output: it ends in '/', which names a folder, not a file",
+            &[],
+            "",
+        ),
         // ---- special and padded inputs: refused before reading
         run_case(
             "a device named as input",

@@ -33,6 +33,12 @@ enum Target {
 fn target(path: &Path) -> Result<Target> {
     let lmeta = match path.symlink_metadata() {
         Ok(m) => m,
+        Err(_) if path.as_os_str().as_encoded_bytes().ends_with(b"/") => {
+            return Err(cannot_write(
+                path,
+                "it ends in '/', which names a folder, not a file".into(),
+            ))
+        }
         // Not there, or its folder is not (a folder): the checks of its place say which.
         Err(_) => return Ok(Target::Missing),
     };
