@@ -542,12 +542,35 @@ pub fn option_record(opts: &BatchOptions, item: &Item) -> BTreeMap<String, Strin
     m
 }
 
-/// The identity of `item`'s input now (a file's content is hashed).
-pub fn input_identity(item: &Item) -> Result<InputId> {
+/// The identity of `item`'s input now (a file's content is hashed; a robot's hash covers its
+/// URDF and every collision mesh it references, resolved as the build resolves them).
+pub fn input_identity(item: &Item, opts: &BatchOptions) -> Result<InputId> {
     match &item.source {
         Source::File(p) => provenance::file_id("file", p),
         Source::Mesh(p) => provenance::file_id("mesh", p),
-        Source::Robot(p) => provenance::file_id("robot", p),
+        Source::Robot(p) => {
+            let mut id = provenance::file_id("robot", p)?;
+            let text = String::from_utf8(crate::io::read_file(p)?).unwrap_or_default();
+            // A URDF that does not parse fails its build; its own hash is the identity.
+            if let Ok(urdf) = crate::robot::urdf::parse(text) {
+                let mut h = blake3::Hasher::new();
+                h.update(id.blake3.as_deref().unwrap_or("").as_bytes());
+                for link in &urdf.links {
+                    for c in &link.collisions {
+                        if let crate::robot::urdf::Geometry::Mesh { filename, .. } = &c.geometry {
+                            let m =
+                                crate::robot::resolve_mesh(p, filename, &opts.extra.robot.packages)
+                                    .ok()
+                                    .and_then(|m| provenance::file_id("mesh", &m).ok());
+                            h.update(filename.as_bytes());
+                            h.update(m.and_then(|m| m.blake3).unwrap_or_default().as_bytes());
+                        }
+                    }
+                }
+                id.blake3 = Some(h.finalize().to_hex().to_string());
+            }
+            Ok(id)
+        }
         Source::Shape(s) => Ok(InputId {
             kind: "shape".into(),
             name: s.clone(),
@@ -583,7 +606,7 @@ fn why_build(item: &Item, opts: &BatchOptions) -> Option<String> {
             side.file_name().unwrap_or_default().to_string_lossy()
         ));
     };
-    let input = match input_identity(item) {
+    let input = match input_identity(item, opts) {
         Ok(i) => i,
         // The build reports the input's problem.
         Err(e) => return Some(format!("the input cannot be read: {e}")),
@@ -642,7 +665,7 @@ enum Loaded {
 
 fn load(item: &Item, opts: &BatchOptions) -> Result<(Loaded, InputId)> {
     // The identity is taken just before the read, so it records what was built.
-    let id = input_identity(item)?;
+    let id = input_identity(item, opts)?;
     Ok((load_input(item, opts)?, id))
 }
 

@@ -776,3 +776,52 @@ fn killed_and_concurrent_batches_end_identical_to_a_clean_run() {
         eprintln!("unshare -p does not work here: the PID-namespace case is skipped");
     }
 }
+
+/// Issue 13: a robot's identity covers the meshes its URDF references: changing one rebuilds it.
+#[test]
+fn robot_items_are_rebuilt_when_a_referenced_mesh_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/robots/arm_description");
+    let arm = dir.path().join("arm_description");
+    for sub in ["urdf", "meshes"] {
+        std::fs::create_dir_all(arm.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), arm.join(sub).join(e.file_name())).unwrap();
+        }
+    }
+    let urdf = arm.join("urdf/arm.urdf");
+    let out = dir.path().join("out");
+    let run = || {
+        let r = hdma(&[
+            "batch",
+            urdf.to_str().unwrap(),
+            "--out-dir",
+            out.to_str().unwrap(),
+            "--resolution",
+            "12",
+            "--backend",
+            "cpu",
+        ]);
+        assert!(r.status.success(), "{}", stderr_of(&r));
+        r
+    };
+    assert!(stdout_of(&run()).contains("1 built, 0 skipped"));
+    assert!(out.join("arm.hdma-id").is_file());
+    assert!(stdout_of(&run()).contains("0 built, 1 skipped"));
+    let mesh = arm.join("meshes/link2.obj");
+    let mut m = std::fs::read(&mesh).unwrap();
+    m.extend_from_slice(b"\n# changed\n");
+    std::fs::write(&mesh, m).unwrap();
+    let r = run();
+    assert!(
+        stdout_of(&r).contains("1 built, 0 skipped"),
+        "{}",
+        stdout_of(&r)
+    );
+    assert!(
+        stderr_of(&r).contains("the input's content changed"),
+        "{}",
+        stderr_of(&r)
+    );
+}
