@@ -454,9 +454,9 @@ fn field_problems(
         if level.spheres.is_empty() {
             p.push(format!("level {li}: no sphere"));
         }
-        if level.spheres.len() as u64 > object.max(1) {
+        if level.spheres.len() as u64 > 2 * object + 64 {
             p.push(format!(
-                "level {li}: {} spheres, more than the {object} object voxels",
+                "level {li}: {} spheres, more than the {object} object voxels allow (2 × {object} + 64)",
                 level.spheres.len()
             ));
             continue;
