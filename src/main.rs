@@ -3,11 +3,14 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use hdma::backend::{Backend, CpuBackend};
 use hdma::cpu::edt::Border;
-use hdma::io::{check_writable, read_image, same_file, write_atomic, ReadOptions};
+use hdma::io::{check_writable, read_image, same_file, stage_output, write_atomic, ReadOptions};
 use hdma::tree::{build, Algorithm, BuildOptions, BuildStats, SphereTree};
 use hdma::volume::{coords, Grid};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The most inputs `batch --jobs` reads ahead of the device.
+const MAX_JOBS: usize = 64;
 
 /// The built-in object used when no input is given.
 const DEFAULT_SHAPE: &str = "balls:96";
@@ -103,6 +106,27 @@ struct TreeArgs {
 }
 
 impl TreeArgs {
+    /// Refuses, before any input is read, options the build would refuse after it.
+    fn check(&self) -> Result<()> {
+        let bad = |m: String| Err(anyhow::Error::new(hdma::Error::Invalid(m)));
+        if self.factor < 2 {
+            return bad(format!(
+                "factor {}: the pyramid needs a factor of at least 2",
+                self.factor
+            ));
+        }
+        if self.branch < 2 {
+            return bad(format!(
+                "--branch {}: a level needs at least 2 children per sphere",
+                self.branch
+            ));
+        }
+        if self.max_spheres == Some(0) {
+            return bad("--max-spheres 0: a level needs at least one sphere".into());
+        }
+        Ok(())
+    }
+
     fn options(&self, dag: bool) -> BuildOptions {
         BuildOptions {
             algorithm: self.algorithm,
@@ -339,9 +363,29 @@ fn error_line(e: &anyhow::Error) -> String {
     line
 }
 
+/// Refuses a `WGPU_BACKEND` naming no backend wgpu knows (wgpu would silently ignore it and
+/// find no adapter).
+fn check_wgpu_backend() -> Result<()> {
+    const KNOWN: &[&str] = &[
+        "vulkan", "vk", "metal", "mtl", "dx12", "d3d12", "gl", "gles", "opengl", "webgpu", "noop",
+    ];
+    let Ok(v) = std::env::var("WGPU_BACKEND") else {
+        return Ok(());
+    };
+    for name in v.split(',').map(|s| s.trim().to_ascii_lowercase()) {
+        if !name.is_empty() && !KNOWN.contains(&name.as_str()) {
+            bail!(
+                "WGPU_BACKEND={v:?}: unknown backend {name:?} (hdma's GPU path is built for vulkan; set WGPU_BACKEND=vulkan or unset it)"
+            );
+        }
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<i32> {
     // A malformed HDMA_MEMORY_LIMIT is the user's setting, not a fault of any input.
     hdma::limits::env_budget()?;
+    check_wgpu_backend()?;
     // No command: `hdma build` with its defaults (the built-in object).
     let command = match cli.command {
         Some(c) => c,
@@ -519,8 +563,20 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
         } => {
             // Outputs are checked before the input is read: no one waits for a build that
             // cannot be written.
+            tree_args.check()?;
             let outputs = export.outputs(out.as_deref())?;
             for (_, o) in &outputs {
+                // A killed earlier build of this output leaves its temporary: removed here
+                // (only that output's own, exactly matched, of a process that is gone).
+                if let (Some(dir), Some(name)) = (o.parent(), o.file_name()) {
+                    let dir = if dir.as_os_str().is_empty() {
+                        Path::new(".")
+                    } else {
+                        dir
+                    };
+                    let ours = [name.to_string_lossy().into_owned()].into();
+                    hdma::io::atomic::clean_stale_temps(dir, &ours, hdma::io::atomic::TEMP_GRACE);
+                }
                 check_output(o, &input.input, *force)?;
             }
             let is_mesh = input
@@ -528,7 +584,15 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 .as_ref()
                 .is_some_and(|p| hdma::mesh::is_mesh_path(p));
             robot_cli::check_units(&outputs, is_mesh, input.mesh.voxel_size)?;
+            // A volume's world map before the read (a mesh's voxel size is checked when it
+            // is voxelized).
+            if !is_mesh {
+                export.world(None, input.mesh.voxel_size)?;
+            }
             let (grid, name, _, mesh_world, surface) = load_build(input)?;
+            export
+                .world(mesh_world, input.mesh.voxel_size)?
+                .check_span(grid.dims())?;
             let opts = tree_args.options(*dag);
             // Per-level progress with -v, or on a terminal for inputs big enough to wait for.
             let verbose = common.verbose
@@ -545,10 +609,12 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 hdma::tree::recount(&mut tree, &grid);
             }
             let world = export.world(mesh_world, input.mesh.voxel_size)?;
-            // One format's failure costs no other: each is written or reported on its own.
+            // All or nothing: every format is written to its temporary file first; only when
+            // all of them are complete are they put in place (a device or FIFO output is
+            // written through at once). One failure leaves no output of this build.
             let sph = prepare_sph(&tree, &outputs, export, &world);
             let mut failed = Vec::new();
-            let mut wrote = Vec::new();
+            let mut staged = Vec::new();
             for (format, o) in &outputs {
                 let r = match (&sph, *format) {
                     (Err(e), hdma::export::Format::Sph) => {
@@ -565,8 +631,30 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                     ),
                 };
                 match r {
-                    Ok(()) => wrote.push(o),
+                    Ok(s) => staged.push((o, s)),
                     Err(e) => failed.push(e),
+                }
+            }
+            let mut wrote = Vec::new();
+            if failed.is_empty() {
+                for (o, s) in staged {
+                    match s.map(|s| s.commit()).transpose() {
+                        Ok(_) => wrote.push(o),
+                        Err(e) => failed.push(e.into()),
+                    }
+                }
+            } else if outputs.len() > 1 {
+                let names: Vec<String> = staged
+                    .iter()
+                    .filter(|(_, s)| s.is_some())
+                    .map(|(o, _)| o.display().to_string())
+                    .collect();
+                drop(staged);
+                if !names.is_empty() {
+                    eprintln!(
+                        "hdma: not written (all formats or none): {}",
+                        names.join(", ")
+                    );
                 }
             }
             print_summary(&name, &grid, &tree, &stats, &backend.describe(), None);
@@ -588,7 +676,23 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
             jobs,
             extra,
         } => {
-            let mut items = hdma::batch::collect_items(inputs)?;
+            tree_args.check()?;
+            if out_dir.symlink_metadata().is_ok() && !out_dir.is_dir() {
+                bail!(
+                    "--out-dir {}: it exists and is not a folder",
+                    out_dir.display()
+                );
+            }
+            if *jobs == 0 || *jobs > MAX_JOBS {
+                bail!("--jobs {jobs}: give 1 to {MAX_JOBS} inputs to read ahead");
+            }
+            let (mut items, notes) = hdma::batch::collect_items_noted(inputs)?;
+            for n in &notes {
+                eprintln!("hdma batch: note: {n}");
+            }
+            let batch_extras = extra.extras(tree_args.max_spheres)?;
+            // Every shard refuses the same ambiguous names, before any work.
+            hdma::batch::check_names(&items, &batch_extras.formats)?;
             let mut summary = "summary.jsonl".to_string();
             if let Some(s) = shard {
                 let (i, n) = hdma::batch::parse_shard(s)?;
@@ -606,7 +710,7 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                 force: *force,
                 prefetch: *jobs,
                 summary,
-                extra: extra.extras(tree_args.max_spheres)?,
+                extra: batch_extras,
             };
             let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let start = Instant::now();
@@ -619,6 +723,9 @@ fn run_on<B: Backend>(backend: &mut B, command: &Command, common: &Common) -> Re
                         "hdma batch: {t} items, {n} to build, {} already done",
                         t - n
                     );
+                }
+                hdma::batch::Event::Rebuild { item, why } => {
+                    eprintln!("hdma batch: rebuilding {}: {why}", item.label());
                 }
                 hdma::batch::Event::Done(rep) => {
                     if rep.status == "skipped" {
@@ -737,7 +844,19 @@ fn print_summary(
 fn verify_cmd(tree_path: &Path, input: &Input) -> Result<i32> {
     let tree = hdma::verify::read_tree(tree_path)?;
     let (grid, name, _) = load(input, None, false)?;
-    let rep = hdma::verify::verify(&tree, &grid);
+    // A bounded mesh's leaves grow past their r2 to hold the surface (by under a voxel).
+    let mesh = input
+        .input
+        .as_ref()
+        .is_some_and(|p| hdma::mesh::is_mesh_path(p));
+    let opts = hdma::verify::VerifyOptions {
+        leaf_growth: if mesh && !input.mesh.centre_only {
+            hdma::verify::MESH_LEAF_GROWTH
+        } else {
+            0.0
+        },
+    };
+    let rep = hdma::verify::verify_with(&tree, &grid, &opts);
     println!("{} against {name}:", tree_path.display());
     println!(
         "{:>5} {:>9} {:>10} {:>9} {:>9} {:>11} {:>13}",
@@ -1000,7 +1119,7 @@ fn write_output(
     export: &ExportArgs,
     world: &hdma::export::World,
     sph: Option<&hdma::export::sph::SphTree>,
-) -> Result<()> {
+) -> Result<Option<hdma::io::Staged>> {
     use hdma::export::{self, Format};
     let name = path
         .file_stem()
@@ -1010,21 +1129,23 @@ fn write_output(
     match format {
         Format::Json => {
             let placed = (*world != export::World::default()).then_some(world);
-            write_atomic(path, force, |w| {
+            Ok(stage_output(path, force, |w| {
                 export::write_tree_json(w, path, tree, placed)
-            })?
+            })?)
         }
         Format::Sph => {
             let Some(t) = sph else {
                 bail!("internal: the .sph tree was not prepared");
             };
-            write_atomic(path, force, |w| export::sph::write_sph(w, path, t))?;
+            Ok(stage_output(path, force, |w| {
+                export::sph::write_sph(w, path, t)
+            })?)
         }
         Format::Flat | Format::Urdf | Format::Obj => {
             // The finest level: the leaves, or with --max-spheres K the best set of at most K.
             let level = export::choose_level(tree, tree.max_spheres)?;
             let spheres = export::level_spheres(tree, level, world)?;
-            write_atomic(path, force, |w| match format {
+            Ok(stage_output(path, force, |w| match format {
                 Format::Flat => export::flat::write_flat(w, path, &spheres),
                 Format::Urdf => {
                     let robot = export.robot_name.as_deref().unwrap_or(&name);
@@ -1032,10 +1153,9 @@ fn write_output(
                     export::urdf::write_urdf_named(w, path, robot, link, &spheres)
                 }
                 _ => export::obj::write_obj_detail(w, path, &spheres, export.obj_detail),
-            })?;
+            })?)
         }
     }
-    Ok(())
 }
 
 /// Mesh inputs: voxelization options (also the world voxel size of the exports).

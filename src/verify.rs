@@ -8,10 +8,28 @@ use crate::volume::Grid;
 use rayon::prelude::*;
 use std::path::Path;
 
-/// Relative tolerance of the real-sphere tests (G1 and G2): a point at distance `D` from a
-/// centre is inside radius `R` iff `D ≤ R·(1 + TOL) + TOL`. The builder's radii are f64 sums
-/// of square roots; rounding stays many orders of magnitude below this.
+/// Tolerance of the real-sphere point tests (G1, G2p and the error count, the same test the
+/// builder counts with): a point at distance `D` from a centre is inside radius `R` iff
+/// `D ≤ R·(1 + TOL) + TOL`. Every centre and radius is first bounded by the grid
+/// ([`MAX_REACH`]), so the slack is absolute: at most `TOL·(4N + 9)` voxels for a largest
+/// extent `N` (4·10⁻⁶ voxel at N = 1024). The builder's radii are f64 sums of square roots;
+/// rounding stays many orders of magnitude below this.
 pub const TOL: f64 = 1e-9;
+
+/// Absolute tolerance of the nesting test G2, in voxels: a child is inside its parent iff
+/// `|c_p − c_c| + R_c − R_p ≤ NEST_TOL`.
+pub const NEST_TOL: f64 = 1e-7;
+
+/// How far, in multiples of the largest extent `N` (plus 8 voxels), a centre may lie outside
+/// the grid and how large a radius may be: `4N + 8`. The builder's spheres stay well inside
+/// (a root's radius is below 2N even for grown trees with leaves past the grid).
+pub const MAX_REACH: usize = 4;
+
+/// The most lattice rows per grid voxel a level's spheres may cross (see [`verify`]).
+pub const MAX_ROWS_PER_VOXEL: f64 = 256.0;
+
+/// The most levels a tree may have (a real tree has about log₂ of the largest extent).
+pub const MAX_LEVELS: usize = 128;
 
 /// The checks of one level.
 #[derive(Clone, Debug, PartialEq)]
@@ -76,7 +94,7 @@ impl Report {
 
 /// Reads a tree file written by `hdma build`.
 pub fn read_tree(path: &Path) -> Result<SphereTree> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     parse_tree(path, &bytes)
 }
 
@@ -312,8 +330,267 @@ fn path_uncovered(tree: &SphereTree, grid: &Grid) -> u64 {
         .count() as u64
 }
 
-/// Checks `tree` against the input `grid`.
+/// Whether `n` is a sum of `d` squares of integers (`d` of 1 to 3; `n` below 2⁵²).
+fn sum_of_squares(n: i64, d: usize) -> bool {
+    let isqrt = |m: i64| -> i64 {
+        let mut r = (m.max(0) as f64).sqrt() as i64;
+        while r * r > m {
+            r -= 1;
+        }
+        while (r + 1) * (r + 1) <= m {
+            r += 1;
+        }
+        r
+    };
+    match d {
+        1 => isqrt(n).pow(2) == n,
+        2 => (0..=isqrt(n / 2)).any(|a| {
+            let b = n - a * a;
+            isqrt(b).pow(2) == b
+        }),
+        _ => {
+            // Legendre: n is a sum of three squares iff it is not 4^a (8b + 7).
+            let mut m = n;
+            while m > 0 && m % 4 == 0 {
+                m /= 4;
+            }
+            m % 8 != 7
+        }
+    }
+}
+
+/// The radius a leaf of open discrete ball `r2` must carry: `√max{|a|² < r2}` over lattice
+/// vectors `a` of `d` axes (0.5 for a single voxel), recomputed here; `None` when no such
+/// radius is found within a bounded search (not a real leaf).
+pub fn leaf_radius(r2: i64, d: usize) -> Option<f64> {
+    if r2 < 1 {
+        return None;
+    }
+    let mut n = r2 - 1;
+    // Gaps between sums of two or three squares are short; 4096 steps is far more than any.
+    for _ in 0..4096 {
+        if n == 0 {
+            return Some(0.5);
+        }
+        if sum_of_squares(n, d) {
+            return Some((n as f64).sqrt());
+        }
+        n -= 1;
+    }
+    None
+}
+
+/// How much a leaf's radius may exceed the radius of its `r2` in a tree of a bounded mesh:
+/// the bound grows a sphere only for surface voxels whose centre it holds, to reach every
+/// piece of surface within half a voxel diagonal (√3/2, plus padding) of that centre.
+pub const MESH_LEAF_GROWTH: f64 = 1.0;
+
+/// What [`verify_with`] allows beyond the strictest reading.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VerifyOptions {
+    /// How far, in voxels, a leaf's radius may exceed its `r2`'s ([`MESH_LEAF_GROWTH`] for a
+    /// tree of a bounded mesh; 0: it must match exactly). Never less.
+    pub leaf_growth: f64,
+}
+
+/// The bounds every field of a tree must keep before anything is rasterized: each problem
+/// names the level, the sphere and the field. Empty when the tree can be checked.
+fn field_problems(
+    tree: &SphereTree,
+    grid: &Grid,
+    opts: &VerifyOptions,
+) -> (Vec<String>, Vec<String>) {
+    let mut p = Vec::new();
+    let mut soft = Vec::new();
+    let d = grid.d();
+    let n = grid.dims().iter().copied().max().unwrap_or(1);
+    let reach = (MAX_REACH * n + 8) as f64;
+    let max_r2 = (reach * reach) as i64;
+    if tree.version != 1 {
+        soft.push(format!("version {}: only version 1 is known", tree.version));
+    }
+    if tree.factor < 2 || tree.factor > n.max(2) * 2 {
+        soft.push(format!(
+            "factor {}: expected 2 to {} for this grid",
+            tree.factor,
+            n.max(2) * 2
+        ));
+    }
+    let object = grid.count() as u64;
+    if tree.object_voxels != object {
+        soft.push(format!(
+            "object_voxels: the file claims {}, the input has {object}",
+            tree.object_voxels
+        ));
+    }
+    if tree.levels.len() > MAX_LEVELS {
+        p.push(format!(
+            "{} levels: at most {MAX_LEVELS} are accepted",
+            tree.levels.len()
+        ));
+        return (p, soft);
+    }
+    let budget = tree.max_spheres.is_some();
+    let last = tree.levels.len().saturating_sub(1);
+    for (li, level) in tree.levels.iter().enumerate() {
+        let scale_ok = level.scale >= 1
+            && level.scale <= (2 * n as u64).max(2).saturating_mul(tree.factor as u64);
+        if !scale_ok {
+            p.push(format!("level {li}: scale {} out of range", level.scale));
+            continue;
+        }
+        let want: Vec<usize> = grid
+            .dims()
+            .iter()
+            .map(|&x| x.div_ceil(level.scale as usize))
+            .collect();
+        if level.dims != want {
+            p.push(format!(
+                "level {li}: dims {:?}, expected {want:?} for scale {}",
+                level.dims, level.scale
+            ));
+            continue;
+        }
+        if level.spheres.is_empty() {
+            p.push(format!("level {li}: no sphere"));
+        }
+        if level.spheres.len() as u64 > 2 * object + 64 {
+            p.push(format!(
+                "level {li}: {} spheres, more than the {object} object voxels allow (2 × {object} + 64)",
+                level.spheres.len()
+            ));
+            continue;
+        }
+        if !level.error_percent.is_finite() || level.error_percent < 0.0 {
+            soft.push(format!(
+                "level {li}: error_percent {} is not a percentage",
+                level.error_percent
+            ));
+        }
+        let leaves = li == last && level.scale == 1 && !budget;
+        // The work of counting a level: one row per lattice row a sphere crosses. Real trees
+        // stay below 4 rows per grid voxel (leaves of bunny-64, Al.100, Torus_Knot-64);
+        // radii inflated to the bound would make it quadratic in the grid.
+        let rows: f64 = level
+            .spheres
+            .iter()
+            .map(|s| {
+                let r = if s.radius.is_finite() {
+                    s.radius.clamp(0.0, reach)
+                } else {
+                    reach
+                };
+                (2.0 * r + 3.0).powi(d.saturating_sub(1) as i32)
+            })
+            .sum();
+        let most = MAX_ROWS_PER_VOXEL * grid.len() as f64 + 65536.0;
+        if rows > most {
+            p.push(format!(
+                "level {li}: the spheres cross {rows:.0} lattice rows, more than {MAX_ROWS_PER_VOXEL} per grid voxel (radii far too large for this grid)"
+            ));
+            continue;
+        }
+        for (si, s) in level.spheres.iter().enumerate() {
+            let at = format!("level {li} sphere {si}");
+            if s.center.len() != d {
+                p.push(format!(
+                    "{at}: center has {} axes, the grid {d}",
+                    s.center.len()
+                ));
+                continue;
+            }
+            for (a, &c) in s.center.iter().enumerate() {
+                let hi = grid.dims()[a] as f64 + reach;
+                if !c.is_finite() || c < -reach || c > hi {
+                    p.push(format!(
+                        "{at}: center[{a}] = {c} lies outside the grid's reach [{}, {hi}]",
+                        -reach
+                    ));
+                }
+            }
+            if !s.radius.is_finite() || s.radius < 0.0 || s.radius > reach {
+                p.push(format!(
+                    "{at}: radius {} out of range (0, {reach}]",
+                    s.radius
+                ));
+            } else if s.radius == 0.0 {
+                // Bounded, so the checks below still run (and say what it breaks).
+                soft.push(format!("{at}: radius 0 out of range (0, {reach}]"));
+            }
+            if s.grid.len() != d
+                || s.grid
+                    .iter()
+                    .zip(&level.dims)
+                    .any(|(&g, &e)| g as usize >= e)
+            {
+                p.push(format!(
+                    "{at}: grid {:?} outside the level's grid {:?}",
+                    s.grid, level.dims
+                ));
+            }
+            if s.r2 < 0 || s.r2 > max_r2 {
+                p.push(format!("{at}: r2 {} out of range [0, {max_r2}]", s.r2));
+                continue;
+            }
+            if let Some(ps) = &s.dag_parents {
+                let above = if li == 0 {
+                    0
+                } else {
+                    tree.levels[li - 1].spheres.len()
+                };
+                if ps.len() > above || ps.iter().any(|&q| q as usize >= above) {
+                    soft.push(format!("{at}: dag_parents out of range"));
+                }
+            }
+            if leaves {
+                // A leaf is the open ball |q − grid|² < r2 around an object voxel, and its
+                // radius holds exactly that ball's lattice points.
+                if s.r2 < 1 {
+                    soft.push(format!(
+                        "{at}: leaf r2 {} (a leaf holds its voxel: r2 ≥ 1)",
+                        s.r2
+                    ));
+                    continue;
+                }
+                let inside = s.grid.len() == d
+                    && s.grid
+                        .iter()
+                        .zip(grid.dims())
+                        .all(|(&g, &e)| (g as usize) < e);
+                if inside {
+                    let d3 = grid.dims3();
+                    let g: Vec<usize> = (0..3)
+                        .map(|a| if a < d { s.grid[a] as usize } else { 0 })
+                        .collect();
+                    if !grid.get(g[0] + d3[0] * (g[1] + d3[1] * g[2])) {
+                        soft.push(format!(
+                            "{at}: leaf grid {:?} is not an object voxel",
+                            s.grid
+                        ));
+                    }
+                }
+                let tol = 1e-9 * (1.0 + s.radius.abs());
+                match leaf_radius(s.r2, d) {
+                    Some(r) if s.radius >= r - tol && s.radius <= r + opts.leaf_growth + tol => {}
+                    Some(r) => soft.push(format!(
+                        "{at}: radius {} does not match r2 {} (its lattice points need radius {r})",
+                        s.radius, s.r2
+                    )),
+                    None => soft.push(format!("{at}: r2 {} has no leaf radius", s.r2)),
+                }
+            }
+        }
+    }
+    (p, soft)
+}
+
+/// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.
 pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
+    verify_with(tree, grid, &VerifyOptions::default())
+}
+
+/// [`verify`] with the allowances of `opts` (a tree of a bounded mesh).
+pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Report {
     let mut problems = Vec::new();
     let d = grid.d();
     if tree.dims != grid.dims() {
@@ -326,6 +603,14 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
     if tree.levels.is_empty() {
         return Report::unusable("tree has no level".into());
     }
+    // Bounds first: nothing below loops over an input-controlled range unless it is bounded.
+    let (bounds, soft) = field_problems(tree, grid, opts);
+    if !bounds.is_empty() {
+        let mut r = Report::unusable(bounds.join("; "));
+        r.problems = bounds.into_iter().chain(soft).collect();
+        return r;
+    }
+    problems.extend(soft);
     let object = grid.count() as u64;
     let extended = tree.algorithm == Algorithm::Extended || tree.nested;
     // G3: the leaves, as discrete open balls, reconstruct the input exactly.
@@ -382,7 +667,7 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
                                 .sqrt();
                             let slack = dd + s.radius - ps.radius;
                             worst = worst.max(slack);
-                            if slack > TOL * (1.0 + ps.radius) {
+                            if slack > NEST_TOL {
                                 not_nested += 1;
                             }
                         }
@@ -403,6 +688,13 @@ pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {
             problems.push(format!(
                 "level {li}: the file claims {} extra lattice points, the spheres hold {extra}",
                 level.extra_voxels
+            ));
+        }
+        let percent = 100.0 * extra as f64 / object.max(1) as f64;
+        if (level.error_percent - percent).abs() > 1e-9 * (1.0 + percent) {
+            problems.push(format!(
+                "level {li}: error_percent: the file claims {}, the spheres give {percent}",
+                level.error_percent
             ));
         }
         levels.push(LevelReport {

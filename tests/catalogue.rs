@@ -105,6 +105,302 @@ fn bad_file(name: &'static str, file: &str, bytes: Vec<u8>, extra: &[&str], msg:
     }
 }
 
+/// An entry given as plain strings: `files` (name, content), `args` (`{dir}` allowed), the
+/// exit status, the message after `hdma: error: ` ("" = stderr empty), the outputs and a line
+/// of stdout.
+fn run_case(
+    name: &'static str,
+    files: Vec<(&str, Vec<u8>)>,
+    args: &[&str],
+    code: i32,
+    msg: &str,
+    outputs: &[&str],
+    stdout: &'static str,
+) -> Case {
+    Case {
+        name,
+        files: files.into_iter().map(|(n, c)| (b(n), c)).collect(),
+        args: args.iter().map(|a| b(a)).collect(),
+        code,
+        stderr: if msg.is_empty() {
+            String::new()
+        } else {
+            format!("hdma: error: {msg}\n")
+        },
+        outputs: outputs.iter().map(|o| b(o)).collect(),
+        env: vec![],
+        stdout,
+    }
+}
+
+/// Issue 13's entries: batches (identity, names, arguments), special files, budgeted reads,
+/// arguments checked before any work.
+fn trust_entries(obj: &[u8]) -> Vec<Case> {
+    let cube = format!(
+        "{CUBE_V}f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n"
+    );
+    let batch = |extra: &[&'static str]| -> Vec<&'static str> {
+        let mut a = vec![
+            "batch",
+            "shape:ball:8",
+            "--out-dir",
+            "{dir}/o",
+            "--backend",
+            "cpu",
+        ];
+        a.extend_from_slice(extra);
+        a
+    };
+    let mut v = vec![
+        // ---- batch arguments, before any work (no out-dir is created)
+        run_case(
+            "batch --jobs 2^64-1",
+            vec![],
+            &batch(&["--jobs", "18446744073709551615"]),
+            2,
+            "--jobs 18446744073709551615: give 1 to 64 inputs to read ahead",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --jobs 0",
+            vec![],
+            &batch(&["--jobs", "0"]),
+            2,
+            "--jobs 0: give 1 to 64 inputs to read ahead",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --factor 1 before any input is read",
+            vec![],
+            &batch(&["--factor", "1"]),
+            2,
+            "invalid argument: factor 1: the pyramid needs a factor of at least 2",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --branch 1 before any input is read",
+            vec![],
+            &batch(&["--branch", "1"]),
+            2,
+            "invalid argument: --branch 1: a level needs at least 2 children per sphere",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch --max-spheres 0 before any input is read",
+            vec![],
+            &batch(&["--max-spheres", "0"]),
+            2,
+            "invalid argument: --max-spheres 0: a level needs at least one sphere",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch out-dir is a file",
+            vec![("o", b("not a folder"))],
+            &batch(&[]),
+            2,
+            "--out-dir {dir}/o: it exists and is not a folder",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch: a volume and a robot that would write one file",
+            vec![("y.vol", vol(4, 4, 4, 2, obj)), ("y.json.urdf", b("<robot/>"))],
+            &["batch", "{dir}/y.vol", "{dir}/y.json.urdf", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "invalid argument: inputs {dir}/y.vol and {dir}/y.json.urdf would both write y.json; rename one or give them different --out-dir folders",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch: a tree and another input's flat export that would be one file",
+            vec![("a.vol", vol(4, 4, 4, 2, obj)), ("a.flat.vol", vol(4, 4, 4, 2, obj))],
+            &["batch", "{dir}/a.vol", "{dir}/a.flat.vol", "--out-dir", "{dir}/o", "--format", "flat", "--backend", "cpu"],
+            2,
+            "invalid argument: inputs {dir}/a.flat.vol and {dir}/a.vol would both write a.flat.json; rename one or give them different --out-dir folders",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch manifest that is a character device",
+            vec![],
+            &["batch", "/dev/zero", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "/dev/zero: not a volume and not a text manifest: not a regular file (a character device)",
+            &[],
+            "",
+        ),
+        // ---- special outputs: written through, never replaced
+        run_case(
+            "build -o /dev/null writes through",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "/dev/null", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "wrote /dev/null",
+        ),
+        run_case(
+            "build -o /dev/null --force writes through",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "/dev/null", "--force", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "wrote /dev/null",
+        ),
+        run_case(
+            "edt -o /dev/null writes through",
+            vec![],
+            &["edt", "--shape", "ball:8", "-o", "/dev/null", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "",
+        ),
+        run_case(
+            "rdma -o /dev/null --force writes through",
+            vec![],
+            &["rdma", "--shape", "ball:8", "-o", "/dev/null", "--force", "--backend", "cpu"],
+            0,
+            "",
+            &[],
+            "",
+        ),
+        run_case(
+            "-o dir/ (an existing folder)",
+            vec![("sub/keep", b("x"))],
+            &["build", "--shape", "ball:8", "-o", "{dir}/sub/", "--backend", "cpu"],
+            2,
+            "{dir}/sub/: cannot write the output: it is a folder",
+            &[],
+            "",
+        ),
+        run_case(
+            "-o new/ (a folder that does not exist)",
+            vec![],
+            &["build", "--shape", "ball:8", "-o", "{dir}/new/", "--backend", "cpu"],
+            2,
+            "{dir}/new/: cannot write the output: it ends in '/', which names a folder, not a file",
+            &[],
+            "",
+        ),
+        // ---- special and padded inputs: refused before reading
+        run_case(
+            "a device named as input",
+            vec![],
+            &["build", "/dev/zero", "-o", "{dir}/t.json", "--backend", "cpu"],
+            2,
+            "/dev/zero: no file extension: supported formats are .vol, .longvol, .pgm3d, .pgm, .raw",
+            &[],
+            "",
+        ),
+        bad_file(
+            "vol 8³ header padded by 1 MiB (only the header is read)",
+            "pad.vol",
+            vol(8, 8, 8, 2, &vec![1; 512 + (1 << 20)]),
+            &[],
+            "{dir}/pad.vol: expected 512 bytes of voxel data, found 1049088",
+        ),
+        bad_file(
+            "longvol padded",
+            "pad.longvol",
+            longvol(2, 2, 2, &vec![0; 64 + 1000]),
+            &[],
+            "{dir}/pad.longvol: expected 64 bytes of voxel data, found 1064",
+        ),
+        bad_file(
+            "longvol truncated",
+            "short.longvol",
+            longvol(2, 2, 2, &[0; 60]),
+            &[],
+            "{dir}/short.longvol: expected 64 bytes of voxel data, found 60",
+        ),
+        bad_file(
+            "mesh --resolution beyond the memory limit",
+            "cube.obj",
+            b(&cube),
+            &["--resolution", "1000"],
+            "{dir}/cube.obj: not enough memory: voxelizing at 1002x1002x1002 voxels needs about 959.4 MiB of host memory; 100.0 MiB is the limit HDMA_MEMORY_LIMIT=100M",
+        ),
+        // ---- messages that name the real problem
+        bad_file(
+            "vol header with a UTF-8 byte-order mark",
+            "bom.vol",
+            [b"\xef\xbb\xbf".to_vec(), vol(4, 4, 4, 2, obj)].concat(),
+            &[],
+            "{dir}/bom.vol: the header starts with a UTF-8 byte-order mark (EF BB BF): save it without one",
+        ),
+        bad_file(
+            "vol header value with a NUL byte",
+            "nul.vol",
+            [b"X: 4\0\nY: 4\nZ: 4\nVersion: 2\n.\n".to_vec(), obj.to_vec()].concat(),
+            &[],
+            "{dir}/nul.vol: header line 1 holds a NUL byte (at column 5)",
+        ),
+        bad_file(
+            "pgm3d with a UTF-8 byte-order mark",
+            "bom.pgm3d",
+            b("\u{feff}P2-3D\n2 2 2\n1\n1 1 1 1 1 1 1 1\n"),
+            &[],
+            "{dir}/bom.pgm3d: the file starts with a UTF-8 byte-order mark (EF BB BF) before P2-3D or P3D: save it without one",
+        ),
+        {
+            let mut c = run_case(
+                "unknown WGPU_BACKEND",
+                vec![],
+                &["build", "--shape", "ball:8", "--backend", "cpu"],
+                2,
+                "WGPU_BACKEND=\"vulcan\": unknown backend \"vulcan\" (hdma's GPU path is built for vulkan; set WGPU_BACKEND=vulkan or unset it)",
+                &[],
+                "",
+            );
+            c.env = vec![("WGPU_BACKEND", "vulcan")];
+            c
+        },
+        // ---- arguments checked before any work
+        bad_file(
+            "build --branch 0 before the read",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--branch", "0"],
+            "invalid argument: --branch 0: a level needs at least 2 children per sphere",
+        ),
+        bad_file(
+            "build --max-spheres 0 before the read",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--max-spheres", "0"],
+            "invalid argument: --max-spheres 0: a level needs at least one sphere",
+        ),
+        bad_file(
+            "voxel size too small for world radii",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--voxel-size", "1e-320"],
+            "invalid argument: voxel size 1e-320: too small to give finite, non-zero world radii",
+        ),
+        bad_file(
+            "world coordinates that overflow",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--origin", "1e308,0,0", "--voxel-size", "1e308"],
+            "invalid argument: origin [1e308, 0.0, 0.0] and voxel size 1e308: the world coordinates of a [4, 4, 4] grid overflow (not finite)",
+        ),
+    ];
+    // The mesh entry runs under a memory limit.
+    for c in &mut v {
+        if c.name.starts_with("mesh --resolution") {
+            c.env = vec![("HDMA_MEMORY_LIMIT", "100M")];
+        }
+    }
+    v
+}
+
 fn catalogue() -> Vec<Case> {
     let obj = small_object();
     let tree_of_ball = {
@@ -284,7 +580,7 @@ fn catalogue() -> Vec<Case> {
             files: vec![(b("sub.vol/x"), vec![])],
             args: build_args("sub.vol", &[]),
             code: 2,
-            stderr: "hdma: error: {dir}/sub.vol: Is a directory (os error 21)\n".into(),
+            stderr: "hdma: error: {dir}/sub.vol: not a regular file (a folder)\n".into(),
             outputs: vec![],
             env: vec![],
             stdout: "",
@@ -346,14 +642,14 @@ fn catalogue() -> Vec<Case> {
             "f.vol",
             vol(4, 4, 4, 2, &obj),
             &["--factor", "0"],
-            "{dir}/f.vol: invalid argument: factor 0: the pyramid needs a factor of at least 2",
+            "invalid argument: factor 0: the pyramid needs a factor of at least 2",
         ),
         bad_file(
             "factor 1",
             "f.vol",
             vol(4, 4, 4, 2, &obj),
             &["--factor", "1"],
-            "{dir}/f.vol: invalid argument: factor 1: the pyramid needs a factor of at least 2",
+            "invalid argument: factor 1: the pyramid needs a factor of at least 2",
         ),
         bad_file(
             "DAG of an extended tree",
@@ -672,6 +968,129 @@ fn catalogue() -> Vec<Case> {
             env: vec![("HDMA_MEMORY_LIMIT", "lots")],
             stdout: "",
         },
+    ]
+    .into_iter()
+    .chain(trust_entries(&obj))
+    .chain(verify_entries(&tree_of_ball))
+    .collect()
+}
+
+/// `verify` of a tampered copy of a real tree (ball:8): exit 1, the problem on stdout.
+fn verify_entries(tree: &[u8]) -> Vec<Case> {
+    let t: serde_json::Value = serde_json::from_slice(tree).unwrap();
+    let last = t["levels"].as_array().unwrap().len() - 1;
+    let tampered =
+        |name: &'static str, edit: &dyn Fn(&mut serde_json::Value), line: String| -> Case {
+            let mut t = t.clone();
+            edit(&mut t);
+            run_case(
+                name,
+                vec![("t.json", serde_json::to_vec(&t).unwrap())],
+                &["verify", "{dir}/t.json", "--shape", "ball:8"],
+                1,
+                "",
+                &[],
+                Box::leak(line.into_boxed_str()),
+            )
+        };
+    vec![
+        tampered(
+            "verify: root 10¹² voxels away",
+            &|t| {
+                t["levels"][0]["spheres"][0]["center"][0] = 1e12.into();
+                t["levels"][0]["spheres"][0]["radius"] = 1.0000000001e12.into();
+            },
+            "problem: level 0 sphere 0: center[0] = 1000000000000 lies outside the grid's reach [-40, 48]".into(),
+        ),
+        tampered(
+            "verify: leaf r2 near 2^63",
+            &|t| t["levels"][last]["spheres"][0]["r2"] = (i64::MAX - 1).into(),
+            format!("problem: level {last} sphere 0: r2 9223372036854775806 out of range [0, 1600]"),
+        ),
+        tampered(
+            "verify: leaf radius 0",
+            &|t| t["levels"][last]["spheres"][1]["radius"] = 0.0.into(),
+            format!("problem: level {last} sphere 1: radius 0 out of range (0, 40]"),
+        ),
+        tampered(
+            "verify: leaf radius that does not match r2",
+            &|t| {
+                let r = t["levels"][last]["spheres"][1]["radius"].as_f64().unwrap();
+                t["levels"][last]["spheres"][1]["radius"] = (r + 0.25).into();
+            },
+            {
+                let s = &t["levels"][last]["spheres"][1];
+                let r = s["radius"].as_f64().unwrap();
+                format!(
+                    "problem: level {last} sphere 1: radius {} does not match r2 {} (its lattice points need radius {r})",
+                    r + 0.25,
+                    s["r2"]
+                )
+            },
+        ),
+        tampered(
+            "verify: object_voxels wrong",
+            &|t| t["object_voxels"] = 7.into(),
+            "problem: object_voxels: the file claims 7, the input has 208".into(),
+        ),
+        tampered(
+            "verify: level scale 0",
+            &|t| t["levels"][0]["scale"] = 0.into(),
+            "problem: level 0: scale 0 out of range".into(),
+        ),
+        tampered(
+            "verify: factor 0",
+            &|t| t["factor"] = 0.into(),
+            "problem: factor 0: expected 2 to 16 for this grid".into(),
+        ),
+        tampered(
+            "verify: 200 levels",
+            &|t| {
+                let l = t["levels"][0].clone();
+                t["levels"]
+                    .as_array_mut()
+                    .unwrap()
+                    .extend(std::iter::repeat_n(l, 200));
+            },
+            format!("problem: {} levels: at most 128 are accepted", last + 201),
+        ),
+        tampered(
+            "verify: a root with a parent",
+            &|t| t["levels"][0]["spheres"][0]["parent"] = 0.into(),
+            "problem: level 0 sphere 0 has a parent".into(),
+        ),
+        tampered(
+            "verify: error_percent wrong",
+            &|t| {
+                let e = t["levels"][0]["error_percent"].as_f64().unwrap();
+                t["levels"][0]["error_percent"] = (e + 1.0).into();
+            },
+            {
+                let e = t["levels"][0]["error_percent"].as_f64().unwrap();
+                format!(
+                    "problem: level 0: error_percent: the file claims {}, the spheres give {e}",
+                    e + 1.0
+                )
+            },
+        ),
+        run_case(
+            "verify: the tree is a character device",
+            vec![],
+            &["verify", "/dev/zero", "--shape", "ball:8"],
+            2,
+            "/dev/zero: not a regular file (a character device)",
+            &[],
+            "",
+        ),
+        run_case(
+            "batch manifest naming a character device",
+            vec![("m.txt", b("/dev/zero\n"))],
+            &["batch", "{dir}/m.txt", "--out-dir", "{dir}/o", "--backend", "cpu"],
+            2,
+            "/dev/zero: not a volume and not a text manifest: not a regular file (a character device)",
+            &[],
+            "",
+        ),
     ]
 }
 

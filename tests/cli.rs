@@ -344,3 +344,571 @@ fn render_draws_a_level_as_png() {
     assert!(stderr(&o).contains("--force"));
     assert_eq!(std::fs::read(&png).unwrap(), bytes);
 }
+
+fn mkfifo(p: &Path) {
+    let c = std::ffi::CString::new(p.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0, "mkfifo");
+}
+
+fn file_type(p: &Path) -> std::fs::FileType {
+    std::fs::symlink_metadata(p).unwrap().file_type()
+}
+
+/// Issue 13, special outputs: a character device (a private copy of /dev/null where this
+/// runs as root), a FIFO with a reader and a symlink are written through, never replaced by
+/// a regular file; a FIFO without a reader is an error, not a hang.
+#[test]
+fn special_outputs_are_written_through_never_replaced() {
+    use std::os::unix::fs::FileTypeExt;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let build_to = |out: &Path, force: bool| {
+        let mut a = vec![
+            "build",
+            "--shape",
+            "ball:8",
+            "--backend",
+            "cpu",
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        if force {
+            a.push("--force");
+        }
+        hdma(&a)
+    };
+    // A character device of our own (root only), else /dev/null itself (nothing can
+    // replace it without root).
+    let null = d.join("null");
+    let c = std::ffi::CString::new(null.to_str().unwrap()).unwrap();
+    let made = unsafe { libc::mknod(c.as_ptr(), libc::S_IFCHR | 0o666, libc::makedev(1, 3)) } == 0;
+    let null = if made {
+        null
+    } else {
+        PathBuf::from("/dev/null")
+    };
+    for force in [false, true] {
+        let r = build_to(&null, force);
+        assert!(r.status.success(), "{}", stderr(&r));
+        assert!(
+            file_type(&null).is_char_device(),
+            "{} replaced",
+            null.display()
+        );
+    }
+    assert!(std::fs::read_dir(d).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains("tmp")));
+
+    // A FIFO with a reader gets the tree; the FIFO stays a FIFO.
+    let fifo = d.join("pipe.json");
+    mkfifo(&fifo);
+    let f2 = fifo.clone();
+    let reader = std::thread::spawn(move || {
+        // Opening for reading waits for the writer.
+        std::fs::read(&f2).unwrap()
+    });
+    // Give the reader time to open (the writer refuses a FIFO nobody reads).
+    let t = std::time::Instant::now();
+    let mut r = build_to(&fifo, false);
+    while !r.status.success() && t.elapsed() < std::time::Duration::from_secs(20) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        r = build_to(&fifo, false);
+    }
+    assert!(r.status.success(), "{}", stderr(&r));
+    let bytes = reader.join().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(v["format"], "hdma-sphere-tree");
+    assert!(file_type(&fifo).is_fifo());
+    // Nobody reads now: an error naming it, at once.
+    let t = std::time::Instant::now();
+    let r = build_to(&fifo, false);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(
+        stderr(&r).contains("it is a FIFO that no process reads"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(20));
+
+    // A symlink: its target is replaced (with --force), the link stays a link.
+    let target = d.join("real.json");
+    std::fs::write(&target, b"old").unwrap();
+    let link = d.join("link.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let r = build_to(&link, false);
+    assert_eq!(r.status.code(), Some(2), "exists without --force");
+    assert_eq!(std::fs::read(&target).unwrap(), b"old");
+    let r = build_to(&link, true);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(file_type(&link).is_symlink());
+    assert!(std::fs::read(&target).unwrap().starts_with(b"{"));
+    // A dangling link is refused.
+    let dangling = d.join("dangling.json");
+    std::os::unix::fs::symlink(d.join("nowhere/x.json"), &dangling).unwrap();
+    let r = build_to(&dangling, true);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(
+        stderr(&r).contains("which does not exist"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(file_type(&dangling).is_symlink());
+}
+
+/// Issue 13, special inputs: a FIFO, a symlink to /dev/zero and a header padded to 4 GB
+/// (sparse) are refused at once with the file named; nothing hangs or reads without bound.
+#[test]
+fn special_and_padded_inputs_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let fifo = d.join("pipe.vol");
+    mkfifo(&fifo);
+    let zero = d.join("zero.vol");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let padded = d.join("padded.vol");
+    let bytes = vol_bytes(8, 8, 8, 2, &[1u8; 512]);
+    let header = (bytes.len() - 512) as u64;
+    std::fs::write(&padded, &bytes).unwrap();
+    let f = std::fs::File::options().write(true).open(&padded).unwrap();
+    f.set_len(4 << 30).unwrap();
+    drop(f);
+    let out = d.join("t.json");
+    let padded_msg = format!(
+        "expected 512 bytes of voxel data, found {}",
+        (4u64 << 30) - header
+    );
+    let pgm = d.join("padded.pgm3d");
+    let head = b"P3D\n8 8 8\n255\n";
+    std::fs::write(&pgm, [head.as_slice(), &[1u8; 512]].concat()).unwrap();
+    let f = std::fs::File::options().write(true).open(&pgm).unwrap();
+    f.set_len(4 << 30).unwrap();
+    drop(f);
+    let pgm_msg = format!(
+        "expected 512 bytes of voxel data, found {}",
+        (4u64 << 30) - head.len() as u64
+    );
+    for (input, msg) in [
+        (&fifo, "not a regular file (a FIFO)"),
+        (&zero, "not a regular file (a character device)"),
+        (&padded, padded_msg.as_str()),
+        (&pgm, pgm_msg.as_str()),
+    ] {
+        let t = std::time::Instant::now();
+        let r = hdma(&[
+            "build",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+        ]);
+        assert!(t.elapsed() < std::time::Duration::from_secs(10));
+        assert_eq!(r.status.code(), Some(2));
+        let e = stderr(&r);
+        assert!(
+            e.contains(input.to_str().unwrap()) && e.contains(msg),
+            "{e}"
+        );
+        assert!(!out.exists());
+    }
+}
+
+/// Issue 13, the verifier cannot be fooled: ≥ 25 kinds of tampering of real trees (geometry,
+/// structure, reported figures, extreme numbers), each caught, each under a second, with the
+/// level, sphere and field named where there is one.
+#[test]
+fn verify_catches_every_kind_of_tampering_quickly() {
+    use hdma::tree::{build, Algorithm, BuildOptions, SphereTree};
+    let grid = hdma::shapes::parse_shape("ball:12").unwrap();
+    let make = |algorithm: Algorithm, nested: bool| -> SphereTree {
+        let opts = BuildOptions {
+            algorithm,
+            nested,
+            ..Default::default()
+        };
+        build(&mut hdma::backend::CpuBackend, &grid, &opts, &mut |_| {})
+            .unwrap()
+            .0
+    };
+    let tight = make(Algorithm::Tight, false);
+    let nested = make(Algorithm::Tight, true);
+    let extended = make(Algorithm::Extended, false);
+    for t in [&tight, &nested, &extended] {
+        let r = hdma::verify::verify(t, &grid);
+        assert!(r.ok(), "the untouched tree verifies: {:?}", r.problems);
+    }
+    type Tamper = Box<dyn Fn(&mut SphereTree)>;
+    let last = |t: &SphereTree| t.levels.len() - 1;
+    // (what, tree, tampering, a phrase the problems must hold; "" = a failed guarantee)
+    let cases: Vec<(&str, &SphereTree, Tamper, &str)> = vec![
+        (
+            "root 10¹² voxels away with a radius to match",
+            &tight,
+            Box::new(|t| {
+                t.levels[0].spheres[0].center[0] = 1e12;
+                t.levels[0].spheres[0].radius = 1e12 + 100.0;
+            }),
+            "level 0 sphere 0: center[0]",
+        ),
+        (
+            "root centre NaN",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].center[1] = f64::NAN),
+            "level 0 sphere 0: center[1]",
+        ),
+        (
+            "root radius infinite",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].radius = f64::INFINITY),
+            "level 0 sphere 0: radius",
+        ),
+        (
+            "root radius f64::MAX",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].radius = f64::MAX),
+            "level 0 sphere 0: radius",
+        ),
+        (
+            "leaf radius 0",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[3].radius = 0.0
+            }),
+            "sphere 3: radius",
+        ),
+        (
+            "leaf radius shrunk by 0.2",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[5].radius -= 0.2
+            }),
+            "sphere 5: radius",
+        ),
+        (
+            "leaf radius grown by 0.3",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[5].radius += 0.3
+            }),
+            "does not match r2",
+        ),
+        (
+            "leaf r2 near 2⁶³",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = i64::MAX - 1
+            }),
+            "sphere 0: r2",
+        ),
+        (
+            "leaf r2 0",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = 0
+            }),
+            "sphere 0: leaf r2 0",
+        ),
+        (
+            "leaf r2 negative",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].r2 = -5
+            }),
+            "sphere 0: r2 -5",
+        ),
+        (
+            "leaf r2 grown, radius to match",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = &mut t.levels[l].spheres[7];
+                s.r2 += 6;
+                s.radius = hdma::verify::leaf_radius(s.r2, 3).unwrap();
+            }),
+            "",
+        ),
+        (
+            "leaf grid off its centre",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[2].grid[0] += 1
+            }),
+            "grid and centre disagree",
+        ),
+        (
+            "leaf moved to a background voxel",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = &mut t.levels[l].spheres[0];
+                s.grid = vec![0, 0, 0];
+                s.center = vec![0.0, 0.0, 0.0];
+            }),
+            "is not an object voxel",
+        ),
+        (
+            "leaf grid outside the grid",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                t.levels[l].spheres[0].grid[2] = 4_000_000_000
+            }),
+            "sphere 0: grid",
+        ),
+        (
+            "middle sphere shrunk",
+            &tight,
+            Box::new(|t| {
+                for s in &mut t.levels[1].spheres {
+                    s.radius *= 0.5
+                }
+            }),
+            "",
+        ),
+        (
+            "middle sphere moved 3 voxels",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].center[0] += 3.0),
+            "",
+        ),
+        (
+            "nested child grown past its parent",
+            &nested,
+            Box::new(|t| t.levels[1].spheres[0].radius += 0.01),
+            "",
+        ),
+        (
+            "nested child 10⁻⁶ voxel past its parent",
+            &nested,
+            Box::new(|t| {
+                let c = t.levels[1].spheres[0].clone();
+                let p = &t.levels[0].spheres[c.parent.unwrap() as usize];
+                let dd: f64 = p
+                    .center
+                    .iter()
+                    .zip(&c.center)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                t.levels[1].spheres[0].radius = p.radius - dd + 1e-6;
+            }),
+            "",
+        ),
+        (
+            "extended tree: a sphere dropped",
+            &extended,
+            Box::new(|t| {
+                t.levels[1].spheres.pop();
+            }),
+            "",
+        ),
+        (
+            "parent index out of range",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].parent = Some(99)),
+            "parent 99 out of range",
+        ),
+        (
+            "root with a parent",
+            &tight,
+            Box::new(|t| t.levels[0].spheres[0].parent = Some(0)),
+            "level 0 sphere 0 has a parent",
+        ),
+        (
+            "sphere without parent",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].parent = None),
+            "level 1 sphere 0 has no parent",
+        ),
+        (
+            "dag parents out of range",
+            &tight,
+            Box::new(|t| t.levels[1].spheres[0].dag_parents = Some(vec![7])),
+            "dag_parents",
+        ),
+        (
+            "levels repeated 200 times",
+            &tight,
+            Box::new(|t| {
+                let l = t.levels[0].clone();
+                t.levels.extend(std::iter::repeat_n(l, 200))
+            }),
+            "levels: at most",
+        ),
+        (
+            "an empty level",
+            &tight,
+            Box::new(|t| t.levels[1].spheres.clear()),
+            "level 1: no sphere",
+        ),
+        (
+            "level dims wrong",
+            &tight,
+            Box::new(|t| t.levels[1].dims = vec![1, 1, 1]),
+            "level 1: dims",
+        ),
+        (
+            "level scale 0",
+            &extended,
+            Box::new(|t| t.levels[0].scale = 0),
+            "level 0: scale 0",
+        ),
+        (
+            "level scale 2⁶⁴−1",
+            &extended,
+            Box::new(|t| t.levels[0].scale = u64::MAX),
+            "out of range",
+        ),
+        (
+            "centre with 2 axes",
+            &tight,
+            Box::new(|t| {
+                t.levels[1].spheres[0].center.pop();
+            }),
+            "level 1 sphere 0: center has 2 axes",
+        ),
+        (
+            "more spheres than object voxels",
+            &tight,
+            Box::new(move |t| {
+                let l = last(t);
+                let s = t.levels[l].spheres[0].clone();
+                t.levels[l].spheres.extend(std::iter::repeat_n(s, 5000));
+            }),
+            "more than the",
+        ),
+        (
+            "object_voxels wrong",
+            &tight,
+            Box::new(|t| t.object_voxels += 1),
+            "object_voxels",
+        ),
+        (
+            "error_percent wrong",
+            &tight,
+            Box::new(|t| t.levels[0].error_percent += 1.0),
+            "level 0: error_percent",
+        ),
+        (
+            "error_percent NaN",
+            &tight,
+            Box::new(|t| t.levels[1].error_percent = f64::NAN),
+            "level 1: error_percent",
+        ),
+        (
+            "extra_voxels wrong",
+            &tight,
+            Box::new(|t| t.levels[1].extra_voxels += 1),
+            "level 1: the file claims",
+        ),
+        (
+            "factor 0",
+            &extended,
+            Box::new(|t| t.factor = 0),
+            "factor 0",
+        ),
+        (
+            "factor 2⁶⁴−1",
+            &extended,
+            Box::new(|t| t.factor = usize::MAX),
+            "factor",
+        ),
+        (
+            "version 2",
+            &tight,
+            Box::new(|t| t.version = 2),
+            "version 2",
+        ),
+        (
+            "dims of another grid",
+            &tight,
+            Box::new(|t| t.dims = vec![12, 12, 13]),
+            "tree is for a grid",
+        ),
+    ];
+    assert!(cases.len() >= 25);
+    let mut missed = Vec::new();
+    for (what, tree, tamper, phrase) in &cases {
+        let mut t = (*tree).clone();
+        tamper(&mut t);
+        let start = std::time::Instant::now();
+        let r = hdma::verify::verify(&t, &grid);
+        let took = start.elapsed();
+        let text = r.problems.join("; ");
+        if r.ok() || !text.contains(phrase) || took > std::time::Duration::from_secs(1) {
+            missed.push(format!("{what}: ok={} in {took:?}: {text}", r.ok()));
+        }
+    }
+    assert!(
+        missed.is_empty(),
+        "{} missed:\n{}",
+        missed.len(),
+        missed.join("\n")
+    );
+}
+
+/// Issue 13, a killed `build`: killed at 20 random moments (three formats each time), then run
+/// again, the folder holds exactly a clean run's files, byte for byte, and no temporary.
+#[test]
+fn killed_builds_leave_nothing_a_rerun_does_not_clean() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |out: &Path| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_hdma"));
+        c.args([
+            "build",
+            "--shape",
+            "balls:40",
+            "--backend",
+            "cpu",
+            "--force",
+        ])
+        .args([
+            "--format", "json", "--format", "sph", "--format", "flat", "-o",
+        ])
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+        c
+    };
+    let files = |sub: &Path| -> std::collections::BTreeMap<String, Vec<u8>> {
+        std::fs::read_dir(sub)
+            .unwrap()
+            .map(|e| e.unwrap())
+            .map(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                (n, std::fs::read(e.path()).unwrap())
+            })
+            .collect()
+    };
+    let (clean, killed) = (d.join("clean"), d.join("killed"));
+    std::fs::create_dir_all(&clean).unwrap();
+    std::fs::create_dir_all(&killed).unwrap();
+    let t = std::time::Instant::now();
+    assert!(run(&clean.join("t.json")).status().unwrap().success());
+    let took = t.elapsed().as_micros() as u64;
+    let reference = files(&clean);
+    assert_eq!(reference.len(), 3);
+    let mut x = common::seed() | 1;
+    for _ in 0..20 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let mut child = run(&killed.join("t.json")).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_micros(x % (took + 1)));
+        let _ = child.kill();
+        child.wait().unwrap();
+    }
+    assert!(run(&killed.join("t.json")).status().unwrap().success());
+    assert!(files(&killed) == reference, "{:?}", files(&killed).keys());
+}
