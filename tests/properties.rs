@@ -505,3 +505,89 @@ fn translating_the_object_translates_the_tree() {
     );
     eprintln!("extended trees compared: {extended_compared}");
 }
+
+/// `r² ≥ t` in exact arithmetic for doubles `r, t ≥ 0` (`x = m·2^k`, compared in u128).
+fn square_holds(r: f64, t: f64) -> bool {
+    fn parts(x: f64) -> (u128, i32) {
+        let bits = x.to_bits();
+        let exp = ((bits >> 52) & 0x7ff) as i32;
+        let frac = (bits & ((1 << 52) - 1)) as u128;
+        if exp == 0 {
+            (frac, -1074)
+        } else {
+            (frac | (1 << 52), exp - 1075)
+        }
+    }
+    // Far apart, the rounded product decides; close, the exponents are close and the shifts
+    // below stay under 64 bits.
+    let p = r * r;
+    if t == 0.0 || p > 2.0 * t {
+        return true;
+    }
+    if p < 0.5 * t {
+        return false;
+    }
+    let ((mr, kr), (mt, kt)) = (parts(r), parts(t));
+    let (a, ka) = (mr * mr, 2 * kr);
+    let k = ka.min(kt);
+    assert!(ka - k < 64 && kt - k < 64, "exponents {ka} {kt}");
+    (a << (ka - k)) >= (mt << (kt - k))
+}
+
+/// The first object voxel outside every sphere of a level, with `|q − c|² ≤ r²` decided exactly
+/// for the doubles the file holds (what a consumer tests: no tolerance).
+fn uncovered_in_doubles(tree: &SphereTree, g: &Grid) -> Option<String> {
+    let d3 = g.dims3();
+    for (li, l) in tree.levels.iter().enumerate() {
+        let mut mark = vec![false; g.len()];
+        for s in &l.spheres {
+            let mut c = [0.0f64; 3];
+            c[..s.center.len()].copy_from_slice(&s.center);
+            let lo: Vec<usize> = (0..3)
+                .map(|a| (c[a] - s.radius).floor().max(0.0) as usize)
+                .collect();
+            let hi: Vec<usize> = (0..3)
+                .map(|a| ((c[a] + s.radius).ceil().max(0.0) as usize).min(d3[a] - 1))
+                .collect();
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        let q = [x as f64, y as f64, z as f64];
+                        // Exact: centres are multiples of 1/8 and the grid is small.
+                        let d2: f64 = (0..3).map(|a| (q[a] - c[a]) * (q[a] - c[a])).sum();
+                        if square_holds(s.radius, d2) {
+                            mark[x + d3[0] * (y + d3[1] * z)] = true;
+                        }
+                    }
+                }
+            }
+        }
+        for i in 0..g.len() {
+            if g.get(i) && !mark[i] {
+                return Some(format!("level {li}: voxel {i} is outside every sphere"));
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn every_voxel_is_inside_its_spheres_in_doubles() {
+    let seed = seed();
+    assert!(square_holds(3f64.sqrt().next_up(), 3.0) && !square_holds(3f64.sqrt(), 3.0));
+    for (name, g) in shapes(seed ^ 0x5eed, 16) {
+        for opts in configs()
+            .into_iter()
+            .filter(|o| o.algorithm != Algorithm::Extended)
+        {
+            let tree = match cpu_tree(&g, &opts) {
+                Ok(t) => t,
+                Err(hdma::Error::NoBackground) => continue,
+                Err(e) => panic!("seed {seed} {name} {opts:?}: {e}"),
+            };
+            if let Some(miss) = uncovered_in_doubles(&tree, &g) {
+                panic!("seed {seed} {name} {opts:?}: {miss}");
+            }
+        }
+    }
+}

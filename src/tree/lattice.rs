@@ -186,11 +186,30 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
-/// The smallest f64 radius whose square is at least `r2 / Q²` (so an f64 test holds every
-/// lattice point the integer ball holds).
+/// The smallest f64 radius whose square is at least `r2 / Q²`, exactly (so every lattice point
+/// the integer ball holds passes a consumer's `|q − c|² ≤ r²` in doubles, see [`covering_sqrt`]).
 pub fn radius_of(r2: i64) -> f64 {
-    let mut r = (r2.max(0) as f64).sqrt() / Q as f64;
-    while r * r * ((Q * Q) as f64) < r2 as f64 {
+    covering_sqrt(r2.max(0) as f64 / (Q * Q) as f64)
+}
+
+/// True when the exact square of `r` is at least `t` (r ≥ 0, t ≥ 0, both doubles): `r·r` is
+/// `p + e` exactly with `p` the rounded product and `e` its error (one fused multiply-add),
+/// and `p − t` is exact where the two are within a factor of 2 (Sterbenz).
+pub fn square_at_least(r: f64, t: f64) -> bool {
+    let p = r * r;
+    if p > 2.0 * t || p < 0.5 * t {
+        return p >= t;
+    }
+    let e = r.mul_add(r, -p);
+    (p - t) + e >= 0.0
+}
+
+/// The smallest double whose exact square is at least `t` (a double ≥ 0): `√t` rounded to
+/// nearest can fall below the true root (√3 does), and a voxel exactly on the sphere, at squared
+/// distance `t` (exact in doubles for centres on the 1/Q lattice), would then test outside.
+pub fn covering_sqrt(t: f64) -> f64 {
+    let mut r = t.max(0.0).sqrt();
+    while !square_at_least(r, t) {
         r = f64::from_bits(r.to_bits() + 1);
     }
     r
@@ -283,11 +302,53 @@ mod tests {
         );
     }
 
-    #[test]
-    fn radius_holds_the_integer_ball() {
-        for r2 in [0i64, 1, 2, 63, 64, 65, 1000, 123457, 1 << 40] {
-            let r = radius_of(r2);
-            assert!(r * r * 64.0 >= r2 as f64);
+    /// Exact square of a double as a rational: `r = m·2^k`, so `r² ≥ t` is checked in u128.
+    fn exact_at_least(r: f64, t: f64) -> bool {
+        let (mr, kr) = parts(r);
+        let (mt, kt) = parts(t);
+        // r² = mr²·2^(2kr), t = mt·2^kt.
+        let (a, ka) = (mr * mr, 2 * kr);
+        let k = ka.min(kt);
+        let (a, b) = (a << (ka - k), mt << (kt - k));
+        a >= b
+    }
+
+    fn parts(x: f64) -> (u128, i32) {
+        let bits = x.to_bits();
+        let exp = ((bits >> 52) & 0x7ff) as i32;
+        let frac = (bits & ((1 << 52) - 1)) as u128;
+        if exp == 0 {
+            (frac, -1074)
+        } else {
+            (frac | (1 << 52), exp - 1075)
         }
+    }
+
+    #[test]
+    fn radius_holds_the_integer_ball_exactly() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        use rand::{Rng, SeedableRng};
+        let mut r2s: Vec<i64> = vec![0, 1, 2, 3, 63, 64, 65, 192, 1000, 123457, 1 << 40];
+        r2s.extend((0..20000).map(|_| rng.gen_range(1..1_000_000)));
+        let mut bumped = 0;
+        for r2 in r2s {
+            let t = r2 as f64 / 64.0;
+            let r = radius_of(r2);
+            assert!(exact_at_least(r, t), "r2 {r2}: {r}² < {t}");
+            // The least such double: its predecessor falls short.
+            if r > 0.0 {
+                assert!(
+                    !exact_at_least(f64::from_bits(r.to_bits() - 1), t),
+                    "r2 {r2}"
+                );
+            }
+            bumped += (r != t.sqrt()) as u32;
+            let n = r2 as f64;
+            let s = covering_sqrt(n);
+            assert!(exact_at_least(s, n) && !exact_at_least(f64::from_bits(s.to_bits() - 1), n));
+        }
+        // √ rounded to nearest falls short for some of them (√3 among them): the test can fail.
+        assert!(bumped > 0);
+        assert!(covering_sqrt(3.0) > 3f64.sqrt());
     }
 }

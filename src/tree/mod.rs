@@ -236,14 +236,17 @@ pub fn leaf_norm2(r2: i64, d: usize) -> i64 {
     n.max(0)
 }
 
-/// The radius written for a sphere whose exact squared radius is `r2` voxels²: `√r2`, except
+/// The radius written for a sphere whose exact squared radius is `r2` voxels²: `√r2` (the least
+/// double whose square is at least r2), except
 /// that a sphere of one voxel (r2 = 0) gets 0.5, which holds the same single lattice point
 /// (planners and simulators refuse spheres of radius 0).
 pub(crate) fn real_radius(r2: f64) -> f64 {
     if r2 <= 0.0 {
         0.5
     } else {
-        r2.sqrt()
+        // √r2 rounded up where rounding to nearest falls short, so that a voxel at squared
+        // distance r2 also tests inside in doubles.
+        lattice::covering_sqrt(r2)
     }
 }
 

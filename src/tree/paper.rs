@@ -156,7 +156,8 @@ pub(super) fn levels<B: Backend>(
                         });
                         Sphere {
                             center: world_center(&g, scale),
-                            radius: (t4 as f64).sqrt() / 2.0,
+                            // √t4 / 2, rounded up where needed: its square holds 16·t4 / Q².
+                            radius: super::lattice::radius_of(16 * t4),
                             parent: None,
                             grid: g,
                             r2: b.r2 as i64,
