@@ -684,7 +684,19 @@ fn verify_catches_every_kind_of_tampering_quickly() {
         (
             "nested child grown past its parent",
             &nested,
-            Box::new(|t| t.levels[1].spheres[0].radius += 0.01),
+            // 0.01 voxel past the parent's far side (the child need not touch it untampered).
+            Box::new(|t| {
+                let c = t.levels[1].spheres[0].clone();
+                let p = &t.levels[0].spheres[c.parent.unwrap() as usize];
+                let dd: f64 = p
+                    .center
+                    .iter()
+                    .zip(&c.center)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                t.levels[1].spheres[0].radius = p.radius - dd + 0.01;
+            }),
             "",
         ),
         (
