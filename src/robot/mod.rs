@@ -383,12 +383,27 @@ pub fn spherize_robot<B: Backend>(
         }
     }
     let n = meshes.len();
+    let volumes: Vec<f64> = grids
+        .iter()
+        .map(|(v, _)| v.grid.count() as f64 * v.world.voxel_size.powi(3))
+        .collect();
+    let budget = budgets(&volumes, opts.spheres_per_link, opts.spheres);
     let mut trees = Vec::with_capacity(n);
     let mut reports = Vec::with_capacity(n);
     for (i, (lm, (v, surf))) in meshes.iter().zip(&grids).enumerate() {
         let t0 = Instant::now();
         let at = |e: Error| err(urdf_path, format!("link '{}': {}", lm.link, e));
-        let (mut tree, _) = build(backend, &v.grid, &opts.build, &mut |_| {}).map_err(at)?;
+        // Each link's tree ends with the best set of its budget (the level the outputs take),
+        // rather than a whole tree of which only a coarser level would be used.
+        let link_opts = BuildOptions {
+            max_spheres: Some(
+                opts.build
+                    .max_spheres
+                    .map_or(budget[i], |k| k.min(budget[i])),
+            ),
+            ..opts.build.clone()
+        };
+        let (mut tree, _) = build(backend, &v.grid, &link_opts, &mut |_| {}).map_err(at)?;
         if let Some(s) = surf {
             crate::mesh::bound::bound_tree(&mut tree, s).map_err(at)?;
             crate::tree::recount(&mut tree, &v.grid);
@@ -415,11 +430,6 @@ pub fn spherize_robot<B: Backend>(
         ));
         trees.push(tree);
     }
-    let volumes: Vec<f64> = grids
-        .iter()
-        .map(|(v, _)| v.grid.count() as f64 * v.world.voxel_size.powi(3))
-        .collect();
-    let budget = budgets(&volumes, opts.spheres_per_link, opts.spheres);
     let mut link_spheres = Vec::with_capacity(n);
     for (k, ((tree, (v, _)), rep)) in trees.iter().zip(&grids).zip(reports.iter_mut()).enumerate() {
         let level = level_for(tree, budget[k]);
