@@ -304,13 +304,22 @@ mod tests {
 
     /// Exact square of a double as a rational: `r = m·2^k`, so `r² ≥ t` is checked in u128.
     fn exact_at_least(r: f64, t: f64) -> bool {
+        // Far apart, the rounded product decides; close, the exponents are close and the
+        // shifts below stay under 64 bits.
+        let p = r * r;
+        if t == 0.0 || p > 2.0 * t {
+            return true;
+        }
+        if p < 0.5 * t {
+            return false;
+        }
         let (mr, kr) = parts(r);
         let (mt, kt) = parts(t);
         // r² = mr²·2^(2kr), t = mt·2^kt.
         let (a, ka) = (mr * mr, 2 * kr);
         let k = ka.min(kt);
-        let (a, b) = (a << (ka - k), mt << (kt - k));
-        a >= b
+        assert!(ka - k < 64 && kt - k < 64, "exponents {ka} {kt}");
+        (a << (ka - k)) >= (mt << (kt - k))
     }
 
     fn parts(x: f64) -> (u128, i32) {
