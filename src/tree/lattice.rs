@@ -354,7 +354,10 @@ mod tests {
             bumped += (r != t.sqrt()) as u32;
             let n = r2 as f64;
             let s = covering_sqrt(n);
-            assert!(exact_at_least(s, n) && !exact_at_least(f64::from_bits(s.to_bits() - 1), n));
+            assert!(exact_at_least(s, n), "r2 {r2}");
+            if s > 0.0 {
+                assert!(!exact_at_least(f64::from_bits(s.to_bits() - 1), n), "r2 {r2}");
+            }
         }
         // √ rounded to nearest falls short for some of them (√3 among them): the test can fail.
         assert!(bumped > 0);
