@@ -356,7 +356,10 @@ mod tests {
             let s = covering_sqrt(n);
             assert!(exact_at_least(s, n), "r2 {r2}");
             if s > 0.0 {
-                assert!(!exact_at_least(f64::from_bits(s.to_bits() - 1), n), "r2 {r2}");
+                assert!(
+                    !exact_at_least(f64::from_bits(s.to_bits() - 1), n),
+                    "r2 {r2}"
+                );
             }
         }
         // √ rounded to nearest falls short for some of them (√3 among them): the test can fail.
