@@ -111,47 +111,11 @@ pub fn write_atomic(
     overwrite: bool,
     write: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
-    let path = match target(path)? {
-        Target::Stream(_) => return write_through(path, write),
-        Target::Regular(real) => {
-            if !overwrite {
-                return Err(exists(path));
-            }
-            real
-        }
-        Target::Missing => path.to_path_buf(),
-    };
-    let path = path.as_path();
-    let (tmp, file) = create_temp(path)?;
-    let guard = TempGuard(Some(tmp.clone()));
-    let mut w = BufWriter::new(file);
-    write(&mut w)?;
-    let file = w
-        .into_inner()
-        .map_err(|e| temp_error(path, &tmp, e.into_error()))?;
-    file.sync_all().map_err(|e| temp_error(path, &tmp, e))?;
-    drop(file);
-    if overwrite {
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
-    } else {
-        // A hard link never replaces an existing file, closing the race with the check above.
-        match std::fs::hard_link(&tmp, path) {
-            Ok(()) => {
-                let _ = std::fs::remove_file(&tmp);
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => return Err(exists(path)),
-            Err(_) => {
-                // Filesystems without hard links: check again and rename.
-                if path.symlink_metadata().is_ok() {
-                    return Err(exists(path));
-                }
-                std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
-            }
-        }
+    // Staged and committed at once (a device or FIFO is written through, nothing to commit).
+    match stage_output(path, overwrite, write)? {
+        Some(staged) => staged.commit(),
+        None => Ok(()),
     }
-    guard.disarm();
-    sync_dir(path);
-    Ok(())
 }
 
 /// A failure while writing the temporary file of `path` (a full disk, say): named by the output
