@@ -304,7 +304,8 @@ fn more_pieces(
     if by_gain {
         // The priority needs every candidate's split.
         start.par_iter_mut().filter(|n| !n.tried).for_each(|n| {
-            n.split = split(obj, units, n, !CHEAP_GAINS);
+            // Gains are estimated without the pattern search (refitted when taken).
+            n.split = split(obj, units, n, false);
             n.tried = true;
         });
     }
@@ -346,8 +347,8 @@ fn more_pieces(
         b.anc = n.anc;
         if by_gain {
             let (sa, sb) = rayon::join(
-                || split(obj, units, &a, !CHEAP_GAINS),
-                || split(obj, units, &b, !CHEAP_GAINS),
+                || split(obj, units, &a, false),
+                || split(obj, units, &b, false),
             );
             a.split = sa;
             b.split = sb;
@@ -565,9 +566,6 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     }
     m
 }
-
-/// Splits ranked by gain are first estimated without the pattern search.
-const CHEAP_GAINS: bool = true;
 
 /// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
 const FULL_EFFORT: usize = 1024;
