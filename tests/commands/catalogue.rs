@@ -33,7 +33,7 @@ struct Case {
     stdout: &'static str,
 }
 
-mod common;
+use crate::common;
 
 fn vol(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
     common::vol_file([x, y, z], 1, version, body)

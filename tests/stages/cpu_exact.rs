@@ -25,7 +25,7 @@ use rand::{Rng, SeedableRng};
 // Seeds and reporting
 // ---------------------------------------------------------------------------------------------
 
-mod common;
+use crate::common;
 
 /// The run's base seed (`HDMA_SEED` replays it).
 fn base_seed() -> u64 {

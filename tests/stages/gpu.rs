@@ -16,7 +16,7 @@ use std::sync::Arc;
 
 // ---- harness -----------------------------------------------------------------------------
 
-mod common;
+use crate::common;
 use common::{gpu, gpu_context as context};
 
 /// A fresh seed (or `HDMA_SEED`), printed so that a failure can be replayed.

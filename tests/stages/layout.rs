@@ -1,7 +1,7 @@
 //! The flat GPU layout of a tree: the Rust and WGSL structs agree (naga's layout), children
 //! are contiguous, f32 spheres contain the f64 ones, and a WGSL kernel reading the buffers
 //! finds every child inside its parent.
-mod common;
+use crate::common;
 use hdma::backend::CpuBackend;
 use hdma::layout::{flatten, upload, LevelRange, Node, NODE_WGSL};
 use hdma::tree::{build, BuildOptions};

@@ -8,7 +8,7 @@ use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::volume::Grid;
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::gpu;
 
 fn same_trees(

@@ -16,7 +16,7 @@ fn data(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-mod common;
+use crate::common;
 
 fn vol_bytes(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
     common::vol_file([x, y, z], 1, version, body)

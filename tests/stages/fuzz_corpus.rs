@@ -4,7 +4,7 @@
 //! `fuzz/run.sh` becomes a test by copying its artifact into the target's corpus folder.
 use std::path::{Path, PathBuf};
 
-#[path = "../fuzz/fuzz_targets/common.rs"]
+#[path = "../../fuzz/fuzz_targets/common.rs"]
 mod common;
 
 fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {

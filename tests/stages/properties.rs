@@ -20,7 +20,7 @@ use hdma::volume::Grid;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-mod common;
+use crate::common;
 use common::{gpu, seed};
 
 /// One random shape of a random family, named for the failure message.
