@@ -2,11 +2,11 @@
 //! (Broutta, Coeurjolly, Sivignon), on the GPU through wgpu/Vulkan, with a bit-exact CPU twin.
 pub mod backend;
 pub mod batch;
-pub mod bench;
 pub mod cpu;
 pub mod error;
 pub mod export;
 pub mod gpu;
+pub mod gpu_setup;
 pub mod io;
 pub mod layout;
 pub mod limits;

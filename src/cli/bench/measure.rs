@@ -1,0 +1,354 @@
+//! The timing mechanism of `hdma bench`: wrappers that time every backend call and the
+//! phases inside it (GPU kernels through profiling, CPU twins one by one), grouped into stages
+//! by name prefix. Everything that depends on how stage times are reported lives here.
+use super::report::Samples;
+use hdma::backend::{Backend, CpuBackend, CpuLabels};
+use hdma::cpu::edt::Border;
+use hdma::cpu::envelope::Scale;
+use hdma::cpu::rdma::Ball;
+use hdma::cpu::reverse::Site;
+use hdma::gpu::GpuBackend;
+use hdma::tree::{build, BuildOptions, BuildStats, SphereTree};
+use hdma::volume::Grid;
+use hdma::Result;
+use std::time::{Duration, Instant};
+
+/// A phase inside one backend call: a GPU kernel (profiled) or a CPU twin.
+pub struct Phase {
+    name: String,
+    time: Duration,
+}
+
+/// A backend that can say where the time of its last calls went.
+pub trait Clocked: Backend {
+    /// Phases recorded since the last call.
+    fn take_phases(&mut self) -> Vec<Phase>;
+}
+
+impl Clocked for GpuBackend {
+    fn take_phases(&mut self) -> Vec<Phase> {
+        self.take_timings()
+            .into_iter()
+            .map(|t| Phase {
+                name: t.stage.to_string(),
+                time: t.time,
+            })
+            .collect()
+    }
+}
+
+/// The CPU backend with the medial axis split into its CPU twins (EDT; power labeling with
+/// the RDMA marked in the last pass), timed one by one.
+#[derive(Default)]
+pub struct SplitCpu {
+    cpu: CpuBackend,
+    phases: Vec<Phase>,
+}
+
+impl SplitCpu {
+    fn timed<T>(&mut self, name: &str, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let r = f();
+        self.phases.push(Phase {
+            name: name.to_string(),
+            time: t.elapsed(),
+        });
+        r
+    }
+}
+
+impl Clocked for SplitCpu {
+    fn take_phases(&mut self) -> Vec<Phase> {
+        std::mem::take(&mut self.phases)
+    }
+}
+
+impl Backend for SplitCpu {
+    type Field = Grid;
+    type Labels = CpuLabels;
+    fn describe(&self) -> String {
+        self.cpu.describe()
+    }
+    fn memory_need(&self) -> hdma::limits::Need {
+        self.cpu.memory_need()
+    }
+    fn field_dims(&self, f: &Grid) -> Vec<usize> {
+        self.cpu.field_dims(f)
+    }
+    fn upload(&mut self, grid: &Grid) -> Result<Grid> {
+        self.cpu.upload(grid)
+    }
+    fn download(&mut self, f: &Grid) -> Result<Grid> {
+        self.cpu.download(f)
+    }
+    fn edt(&mut self, f: &Grid, border: Border) -> Result<Vec<i32>> {
+        self.cpu.edt(f, border)
+    }
+    fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
+        // The same calls as CpuBackend::medial_axis: the EDT, then power labeling with the
+        // RDMA marked in its last pass (fused since the RDMA-fusion change).
+        let dt = self.timed("edt", || hdma::cpu::edt::edt(f, border))?;
+        let (val, lab, balls) = self.timed("power_rdma", || {
+            hdma::cpu::power::power_labels_rdma(f.dims3(), f.d(), &dt)
+        });
+        Ok((
+            CpuLabels {
+                dims: f.dims().to_vec(),
+                dt,
+                val,
+                lab,
+            },
+            balls,
+        ))
+    }
+    fn read_dt(&mut self, l: &CpuLabels) -> Result<Vec<i32>> {
+        self.cpu.read_dt(l)
+    }
+    fn read_labels(&mut self, l: &CpuLabels) -> Result<(Vec<i32>, Vec<u32>)> {
+        self.cpu.read_labels(l)
+    }
+    fn labels_at(&mut self, l: &CpuLabels, points: &[u32]) -> Result<Vec<u32>> {
+        self.cpu.labels_at(l, points)
+    }
+    fn or_reduce(&mut self, f: &Grid, factor: usize) -> Result<Grid> {
+        self.cpu.or_reduce(f, factor)
+    }
+    fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Grid> {
+        self.cpu.union_of_balls(dims, sites)
+    }
+    fn hamming(
+        &mut self,
+        object: &Grid,
+        site_dims: &[usize],
+        sc: Scale,
+        sites: &[Site],
+    ) -> Result<(u64, u64)> {
+        self.cpu.hamming(object, site_dims, sc, sites)
+    }
+}
+
+/// One backend call of an instrumented build.
+struct Event {
+    method: &'static str,
+    host: Duration,
+    phases: Vec<Phase>,
+}
+
+/// Times every call of the wrapped backend.
+struct Instrumented<'a, B: Clocked> {
+    inner: &'a mut B,
+    events: Vec<Event>,
+}
+
+impl<'a, B: Clocked> Instrumented<'a, B> {
+    fn new(inner: &'a mut B) -> Self {
+        let _ = inner.take_phases();
+        Instrumented {
+            inner,
+            events: Vec::new(),
+        }
+    }
+    fn call<T>(&mut self, method: &'static str, f: impl FnOnce(&mut B) -> T) -> T {
+        let t = Instant::now();
+        let r = f(self.inner);
+        let host = t.elapsed();
+        let phases = self.inner.take_phases();
+        self.events.push(Event {
+            method,
+            host,
+            phases,
+        });
+        r
+    }
+    fn host(&self, method: &str) -> Duration {
+        self.events
+            .iter()
+            .filter(|e| e.method == method)
+            .map(|e| e.host)
+            .sum()
+    }
+    /// Total of the phases of `method` calls whose name starts with `prefix` (every level, or
+    /// the first call only: the finest level).
+    /// `None` when no such phase ran.
+    fn phases(&self, method: &str, prefix: &str, first_only: bool) -> Option<Duration> {
+        let mut it: Box<dyn Iterator<Item = &Event>> =
+            Box::new(self.events.iter().filter(|e| e.method == method));
+        if first_only {
+            it = Box::new(it.take(1));
+        }
+        let times: Vec<Duration> = it
+            .flat_map(|e| e.phases.iter())
+            .filter(|p| p.name.starts_with(prefix))
+            .map(|p| p.time)
+            .collect();
+        (!times.is_empty()).then(|| times.into_iter().sum())
+    }
+    /// Every phase name with its total, in order of first appearance.
+    fn phase_totals(&self) -> Vec<(String, Duration)> {
+        let mut out: Vec<(String, Duration)> = Vec::new();
+        for p in self.events.iter().flat_map(|e| e.phases.iter()) {
+            match out.iter_mut().find(|(n, _)| *n == p.name) {
+                Some((_, d)) => *d += p.time,
+                None => out.push((p.name.clone(), p.time)),
+            }
+        }
+        out
+    }
+}
+
+impl<'a, B: Clocked> Backend for Instrumented<'a, B> {
+    type Field = B::Field;
+    type Labels = B::Labels;
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+    fn memory_need(&self) -> hdma::limits::Need {
+        self.inner.memory_need()
+    }
+    fn device_memory(&self) -> Option<u64> {
+        self.inner.device_memory()
+    }
+    fn field_dims(&self, f: &Self::Field) -> Vec<usize> {
+        self.inner.field_dims(f)
+    }
+    fn upload(&mut self, grid: &Grid) -> Result<Self::Field> {
+        self.call("upload", |b| b.upload(grid))
+    }
+    fn download(&mut self, f: &Self::Field) -> Result<Grid> {
+        self.call("download", |b| b.download(f))
+    }
+    fn edt(&mut self, f: &Self::Field, border: Border) -> Result<Vec<i32>> {
+        self.call("edt", |b| b.edt(f, border))
+    }
+    fn medial_axis(
+        &mut self,
+        f: &Self::Field,
+        border: Border,
+    ) -> Result<(Self::Labels, Vec<Ball>)> {
+        self.call("medial_axis", |b| b.medial_axis(f, border))
+    }
+    fn read_dt(&mut self, l: &Self::Labels) -> Result<Vec<i32>> {
+        self.call("read_dt", |b| b.read_dt(l))
+    }
+    fn read_labels(&mut self, l: &Self::Labels) -> Result<(Vec<i32>, Vec<u32>)> {
+        self.call("read_labels", |b| b.read_labels(l))
+    }
+    fn labels_at(&mut self, l: &Self::Labels, points: &[u32]) -> Result<Vec<u32>> {
+        self.call("labels_at", |b| b.labels_at(l, points))
+    }
+    fn or_reduce(&mut self, f: &Self::Field, factor: usize) -> Result<Self::Field> {
+        self.call("or_reduce", |b| b.or_reduce(f, factor))
+    }
+    fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Self::Field> {
+        self.call("union_of_balls", |b| b.union_of_balls(dims, sites))
+    }
+    fn hamming(
+        &mut self,
+        object: &Self::Field,
+        site_dims: &[usize],
+        sc: Scale,
+        sites: &[Site],
+    ) -> Result<(u64, u64)> {
+        self.call("hamming", |b| b.hamming(object, site_dims, sc, sites))
+    }
+}
+
+/// Hooks of a backend the generic measuring loop needs.
+pub trait Bench: Clocked {
+    fn set_profiling(&mut self, on: bool);
+    fn read_back(&self) -> Option<u64>;
+}
+
+impl Bench for GpuBackend {
+    fn set_profiling(&mut self, on: bool) {
+        GpuBackend::set_profiling(self, on);
+    }
+    fn read_back(&self) -> Option<u64> {
+        Some(self.read_back_bytes())
+    }
+}
+
+impl Bench for SplitCpu {
+    fn set_profiling(&mut self, _on: bool) {}
+    fn read_back(&self) -> Option<u64> {
+        None
+    }
+}
+
+/// The plain build of the CPU must be the real [`CpuBackend`]; the GPU's is the backend itself.
+pub fn plain_build<B: Bench>(
+    b: &mut B,
+    plain_cpu: bool,
+    grid: &Grid,
+    opts: &BuildOptions,
+) -> Result<(SphereTree, BuildStats)> {
+    b.set_profiling(false);
+    if plain_cpu {
+        build(&mut CpuBackend, grid, opts, &mut |_| {})
+    } else {
+        build(b, grid, opts, &mut |_| {})
+    }
+}
+
+/// One instrumented build (GPU: profiled): its tree and total; the stage times go to
+/// `stages`, each phase's total (GPU kernels, CPU twins) to `kernels`.
+pub fn instrumented_build<B: Bench>(
+    b: &mut B,
+    grid: &Grid,
+    opts: &BuildOptions,
+    stages: &mut Samples,
+    kernels: &mut Samples,
+) -> Result<(SphereTree, Duration)> {
+    b.set_profiling(true);
+    let mut ib = Instrumented::new(&mut *b);
+    let t = Instant::now();
+    let r = build(&mut ib, grid, opts, &mut |_| {});
+    let itotal = t.elapsed();
+    let (itree, ist) = r?;
+    // Kernels (GPU) and twins (CPU) are grouped by name: edt_*, power_*, rdma_*.
+    for (key, prefix, first) in [
+        ("edt", "edt", false),
+        ("edt_finest", "edt", true),
+        ("power", "power", false),
+        ("rdma", "rdma", false),
+    ] {
+        if let Some(d) = ib.phases("medial_axis", prefix, first) {
+            stages.push(key, d);
+        }
+    }
+    stages.push("medial_axis", ib.host("medial_axis"));
+    stages.push("or_reduce", ib.host("or_reduce"));
+    stages.push("linking", ist.linking);
+    stages.push("reconstruction", ib.host("union_of_balls"));
+    stages.push("extension", ist.extension);
+    stages.push("error", ist.error);
+    for (name, d) in ib.phase_totals() {
+        kernels.push(&name, d);
+    }
+    b.set_profiling(false);
+    let _ = b.take_phases();
+    Ok((itree, itotal))
+}
+
+/// Direct calls on the finest level: upload, the EDT (with the DT² read-back) and the
+/// per-voxel read-back, timed into `stages`.
+pub fn direct_calls<B: Bench>(
+    b: &mut B,
+    grid: &Grid,
+    border: Border,
+    stages: &mut Samples,
+) -> Result<()> {
+    let t = Instant::now();
+    let field = b.upload(grid)?;
+    stages.push("upload", t.elapsed());
+    let t = Instant::now();
+    let dt = b.edt(&field, border)?;
+    stages.push("edt_call", t.elapsed());
+    drop(dt);
+    let t = Instant::now();
+    let back = b.download(&field)?;
+    stages.push("read_back", t.elapsed());
+    drop((back, field));
+    let _ = b.take_phases();
+    Ok(())
+}
