@@ -924,3 +924,41 @@ fn killed_builds_leave_nothing_a_rerun_does_not_clean() {
     assert!(run(&killed.join("t.json")).status().unwrap().success());
     assert!(files(&killed) == reference, "{:?}", files(&killed).keys());
 }
+
+/// Issue 15: `--backend auto` runs on the CPU where every adapter is a CPU device (lavapipe,
+/// llvmpipe, SwiftShader), on the GPU where there is another one; `-v` says which and why.
+#[test]
+fn backend_auto_takes_the_faster_backend() {
+    let opts = hdma::gpu::AdapterOptions::from_env();
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = opts.backends;
+    let instance = wgpu::Instance::new(desc);
+    let types: Vec<wgpu::DeviceType> =
+        pollster::block_on(instance.enumerate_adapters(opts.backends))
+            .iter()
+            .filter(|a| match &opts.adapter_name {
+                Some(n) => a.get_info().name.to_lowercase().contains(&n.to_lowercase()),
+                None => true,
+            })
+            .map(|a| a.get_info().device_type)
+            .collect();
+    drop(instance);
+    let o = hdma(&["-v", "build", "--shape", "ball:12"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let why: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("hdma: backend auto: "))
+        .collect();
+    if types.is_empty() {
+        assert!(why.is_empty(), "{err}");
+        assert!(err.contains("running on the CPU"), "{err}");
+    } else if types.iter().all(|t| *t == wgpu::DeviceType::Cpu) {
+        assert_eq!(why.len(), 1, "{err}");
+        assert!(why[0].starts_with("hdma: backend auto: cpu: "), "{err}");
+        assert!(err.contains("hdma: device: cpu"), "{err}");
+    } else {
+        assert_eq!(why.len(), 1, "{err}");
+        assert!(why[0].starts_with("hdma: backend auto: gpu: "), "{err}");
+    }
+}

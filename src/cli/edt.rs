@@ -1,5 +1,5 @@
 //! `hdma edt`: the squared Euclidean distance transform, little-endian u32 per voxel.
-use super::input::{check_output, load, Input, Output};
+use super::input::{check_and_load, Input, Output};
 use super::{write_bytes, Common};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -21,16 +21,11 @@ pub struct EdtArgs {
 
 /// Runs `hdma edt` on `backend`.
 pub fn run<B: Backend>(backend: &mut B, args: &EdtArgs, common: &Common) -> Result<i32> {
-    let EdtArgs {
-        input,
-        output,
-        border,
-    } = args;
-    check_output(&output.out, &input.input, output.force)?;
-    let (grid, name, _) = load(input, None, false)?;
+    let (output, border) = (&args.output, args.border);
+    let (grid, name) = check_and_load(&args.input, output, false)?;
     let t = Instant::now();
     let field = backend.upload(&grid).context(name.clone())?;
-    let dt = backend.edt(&field, *border).context(name)?;
+    let dt = backend.edt(&field, border).context(name)?;
     if common.verbose {
         eprintln!(
             "hdma: edt of {:?} in {:.3} s",

@@ -86,6 +86,18 @@ pub fn load(
     Ok((grid, format!("shape {spec}"), None))
 }
 
+/// [`check_output`] for `output`, then [`load`] of `input` (no default shape): the grid and
+/// its name.
+pub fn check_and_load(
+    input: &Input,
+    output: &Output,
+    require_object: bool,
+) -> Result<(Grid, String)> {
+    check_output(&output.out, &input.input, output.force)?;
+    let (grid, name, _) = load(input, None, require_object)?;
+    Ok((grid, name))
+}
+
 /// Refuses, before any work, an output that is the input, that exists without `--force`, or
 /// whose folder is missing.
 pub fn check_output(out: &Path, input: &Option<PathBuf>, force: bool) -> Result<()> {

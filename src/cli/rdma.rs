@@ -1,5 +1,5 @@
 //! `hdma rdma`: the reduced discrete medial axis, one ball per line.
-use super::input::{check_output, load, Input, Output};
+use super::input::{check_and_load, Input, Output};
 use super::{write_bytes, Common};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -20,15 +20,10 @@ pub struct RdmaArgs {
 
 /// Runs `hdma rdma` on `backend`.
 pub fn run<B: Backend>(backend: &mut B, args: &RdmaArgs, common: &Common) -> Result<i32> {
-    let RdmaArgs {
-        input,
-        output,
-        border,
-    } = args;
-    check_output(&output.out, &input.input, output.force)?;
-    let (grid, name, _) = load(input, None, true)?;
+    let (output, border) = (&args.output, args.border);
+    let (grid, name) = check_and_load(&args.input, output, true)?;
     let field = backend.upload(&grid).context(name.clone())?;
-    let (_, balls) = backend.medial_axis(&field, *border).context(name)?;
+    let (_, balls) = backend.medial_axis(&field, border).context(name)?;
     let d3 = grid.dims3();
     let mut text = String::with_capacity(balls.len() * 16);
     for b in &balls {

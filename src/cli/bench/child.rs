@@ -188,6 +188,12 @@ pub fn bench_one(
     let grid = input.load(cfg.threshold)?;
     let load_s = t.elapsed().as_secs_f64();
     let info = InputInfo::of(input, &grid);
+    let job = |plain_cpu, setup| Job {
+        which,
+        plain_cpu,
+        setup,
+        load_s,
+    };
     let run = match which {
         BackendKind::Auto => {
             return Err(Error::Invalid(
@@ -195,19 +201,13 @@ pub fn bench_one(
             ))
         }
         BackendKind::Cpu => {
-            let mut b = SplitCpu::default();
             let setup = Setup {
                 device_creation_s: None,
                 pipeline_compilation_s: None,
                 note: None,
             };
-            let job = Job {
-                which,
-                plain_cpu: true,
-                setup,
-                load_s,
-            };
-            measure(&mut b, job, &info, &grid, cfg, progress)?
+            let mut b = SplitCpu::default();
+            measure(&mut b, job(true, setup), &info, &grid, cfg, progress)?
         }
         BackendKind::Gpu => {
             progress(&format!("{} [gpu]: creating the device", info.name));
@@ -230,13 +230,7 @@ pub fn bench_one(
                         .into(),
                 ),
             };
-            let job = Job {
-                which,
-                plain_cpu: false,
-                setup,
-                load_s,
-            };
-            measure(&mut b, job, &info, &grid, cfg, progress)?
+            measure(&mut b, job(false, setup), &info, &grid, cfg, progress)?
         }
     };
     Ok(ChildOutput { input: info, run })
@@ -281,4 +275,61 @@ pub fn child_main(json: &str, progress: &mut dyn FnMut(&str)) -> anyhow::Result<
     let out = bench_one(&c.input, c.backend, &c.config, progress).context(c.input.name())?;
     println!("{}", serde_json::to_string(&out)?);
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::machine::{machine, now_utc};
+    use super::super::report::{find, render, InputReport, Report};
+    use super::*;
+
+    #[test]
+    fn cpu_bench_on_a_small_shape() {
+        let cfg = Config {
+            runs: 2,
+            warmup: 0,
+            ..Default::default()
+        };
+        let out = bench_one(
+            &InputSpec::Shape("ball:16".into()),
+            BackendKind::Cpu,
+            &cfg,
+            &mut |_| {},
+        )
+        .expect("bench");
+        assert_eq!(out.input.voxels, 16 * 16 * 16);
+        assert_eq!(out.run.build.n, 2);
+        assert!(out.run.instrumented_tree_same);
+        for key in [
+            "edt",
+            "power",
+            "medial_axis",
+            "error",
+            "edt_call",
+            "read_back",
+        ] {
+            assert!(find(&out.run.stages, key).is_some(), "{key}");
+        }
+        let r = Report {
+            date_utc: now_utc(),
+            machine: machine(),
+            config: cfg,
+            inputs: vec![InputReport {
+                input: out.input.clone(),
+                results: vec![out.run.clone()],
+                failures: vec![],
+                backends_agree: None,
+                edt_floor_s: None,
+            }],
+            bandwidth: None,
+            child_processes: false,
+        };
+        let text = render(&r);
+        assert!(text.contains("WHOLE EXTENDED BUILD"));
+        let json = serde_json::to_string(&r).expect("json");
+        let back: Report = serde_json::from_str(&json).expect("parse");
+        let (a, b) = (&back.inputs[0].results[0].build, &out.run.build);
+        assert_eq!(a.n, b.n);
+        assert!((a.median_s - b.median_s).abs() <= 1e-12 * b.median_s.max(1.0));
+    }
 }

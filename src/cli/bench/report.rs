@@ -302,7 +302,7 @@ fn mib(b: u64) -> String {
     format!("{:.0} MiB", b as f64 / (1u64 << 20) as f64)
 }
 
-fn find<'a>(v: &'a [StageStat], key: &str) -> Option<&'a Stat> {
+pub fn find<'a>(v: &'a [StageStat], key: &str) -> Option<&'a Stat> {
     v.iter().find(|s| s.key == key).map(|s| &s.stat)
 }
 
@@ -537,8 +537,6 @@ pub fn render(r: &Report) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::super::child::bench_one;
-    use super::super::machine::{machine, now_utc};
     use super::*;
 
     #[test]
@@ -548,55 +546,5 @@ mod tests {
         assert_eq!((s.min_s, s.max_s, s.n), (1.0, 10.0, 4));
         assert_eq!(Stat::of(&[4.0, 1.0, 2.0]).expect("stat").median_s, 2.0);
         assert!(Stat::of(&[]).is_none());
-    }
-
-    #[test]
-    fn cpu_bench_on_a_small_shape() {
-        let cfg = Config {
-            runs: 2,
-            warmup: 0,
-            ..Default::default()
-        };
-        let out = bench_one(
-            &InputSpec::Shape("ball:16".into()),
-            BackendKind::Cpu,
-            &cfg,
-            &mut |_| {},
-        )
-        .expect("bench");
-        assert_eq!(out.input.voxels, 16 * 16 * 16);
-        assert_eq!(out.run.build.n, 2);
-        assert!(out.run.instrumented_tree_same);
-        for key in [
-            "edt",
-            "power",
-            "medial_axis",
-            "error",
-            "edt_call",
-            "read_back",
-        ] {
-            assert!(find(&out.run.stages, key).is_some(), "{key}");
-        }
-        let r = Report {
-            date_utc: now_utc(),
-            machine: machine(),
-            config: cfg,
-            inputs: vec![InputReport {
-                input: out.input.clone(),
-                results: vec![out.run.clone()],
-                failures: vec![],
-                backends_agree: None,
-                edt_floor_s: None,
-            }],
-            bandwidth: None,
-            child_processes: false,
-        };
-        let text = render(&r);
-        assert!(text.contains("WHOLE EXTENDED BUILD"));
-        let json = serde_json::to_string(&r).expect("json");
-        let back: Report = serde_json::from_str(&json).expect("parse");
-        let (a, b) = (&back.inputs[0].results[0].build, &out.run.build);
-        assert_eq!(a.n, b.n);
-        assert!((a.median_s - b.median_s).abs() <= 1e-12 * b.median_s.max(1.0));
     }
 }
