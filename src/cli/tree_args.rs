@@ -57,6 +57,8 @@ impl TreeArgs {
         Ok(())
     }
 
+    // `..Default::default()` keeps options added to BuildOptions later at their defaults.
+    #[allow(clippy::needless_update)]
     pub fn options(&self, dag: bool) -> BuildOptions {
         BuildOptions {
             algorithm: self.algorithm,

@@ -37,8 +37,6 @@ impl Bandwidth {
     }
 }
 
-/// A whole benchmark.
-
 /// Measures copy and stream bandwidth over two buffers of `mib` MiB, single-threaded and on
 /// every rayon thread; best of `reps` repetitions each.
 pub fn bandwidth(mib: usize, reps: usize) -> Result<Bandwidth> {

@@ -99,8 +99,6 @@ impl Config {
     }
 }
 
-/// Median and range of a set of durations, in seconds.
-
 /// What a child process (`hdma bench --child JSON`) measures: one input on one backend.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ChildConfig {
