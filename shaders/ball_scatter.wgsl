@@ -1,10 +1,9 @@
-// Initial values of the reverse transform: `fill` sets every voxel to INF (P.count holds the
-// value's bits), then `main` puts atomicMin(-W) at each site (the largest weight wins when
+// Initial values of the reverse transform: `fill` sets every voxel to P.fill (INF), then `main` puts atomicMin(-W) at each site (the largest weight wins when
 // several share a voxel). One thread per voxel / per site. Twin of
 // src/cpu/reverse.rs::ball_scatter.
-// Bindings: sites ((index, weight) u32 pairs, read; P.count sites), dst (atomic i32).
+// Bindings: sites ((index, weight) u32 pairs, read; P.threads sites), dst (atomic i32).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn fill(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -14,10 +13,10 @@ fn fill(
     if (i >= P.threads) {
         return;
     }
-    dst_store(i, bitcast<i32>(P.count));
+    dst_store(i, P.fill);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

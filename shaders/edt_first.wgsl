@@ -3,7 +3,7 @@
 // in the output line (the CPU keeps them in a scratch vector).
 // Bindings: field (u32 occupancy, read), dst (i32, write).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -2,7 +2,7 @@
 // Twin of CpuBackend::labels_at.
 // Bindings: lab (u32, read), points (u32, read), out (u32, write).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

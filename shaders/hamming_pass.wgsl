@@ -41,7 +41,7 @@ fn bit_count(a: u32, b: u32) -> u32 {
     return c;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

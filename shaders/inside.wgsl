@@ -2,7 +2,7 @@
 // Twin of src/cpu/reverse.rs::inside.
 // Bindings: val (i32, read), dst (u32, write).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

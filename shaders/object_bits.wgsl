@@ -1,9 +1,9 @@
 // The object packed 32 voxels to a word along P.axis, word-major: bit (k & 31) of word
-// (k >> 5) * lines + l is voxel k of line l (lines = P.count, numbered as line_of over the
+// (k >> 5) * lines + l is voxel k of line l (lines = P.lines, numbered as line_of over the
 // extents P.dout). One thread per word. Twin of src/cpu/reverse.rs::object_bits.
 // Bindings: object (u32, read), bits (u32, write).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -13,7 +13,7 @@ fn main(
     if (i >= P.threads) {
         return;
     }
-    let lines = P.count;
+    let lines = P.lines;
     let w = i / lines;
     let l = i % lines;
     let line = line_of(P.dout, P.axis, l);

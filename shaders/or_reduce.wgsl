@@ -2,7 +2,7 @@
 // One thread per coarse voxel. Twin of src/cpu/or_reduce.rs::or_reduce.
 // Bindings: fine (u32, read; extents din), coarse (u32, write; extents dout).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

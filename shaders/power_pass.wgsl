@@ -2,11 +2,12 @@
 // valued -dt and labelled by their linear index; later passes take the previous pass's
 // (val_in, lab_in). One thread per line. Twin of src/cpu/power.rs::power_pass.
 // With P.mark (the last pass) it also marks the RDMA, as rdma_mark fused: every site labelling
-// a voxel of negative power gets its bit in `rdma` (word 0: the number of marked sites; words
-// 1 .. 1 + n/32 + 1: the bits; then up to P.count (index, dt) pairs, appended by the thread
-// that set the bit; the host sorts them). Twin of src/cpu/power.rs::power_pass_marking.
+// a voxel of negative power gets its bit in `rdma` (RdmaMarks, generated from the Rust
+// RdmaHeader: `marked` counts the marked sites; words 0 .. bit_words: the bits; then up to
+// list_cap (index, dt) pairs, appended by the thread that set the bit; the host sorts them).
+// Twin of src/cpu/power.rs::power_pass_marking.
 // Bindings: dt (i32, read), val_in (i32, read), lab_in (u32, read), val_out (i32, write; holds
-// the stack), lab_out (u32, write), rdma (atomic u32).
+// the stack), lab_out (u32, write), rdma (RdmaMarks).
 
 var<private> L: Line;
 // The label of site LS (the last one emitted), looked up again only when the site changes
@@ -55,24 +56,23 @@ fn emit(k: u32, s: i32, v: i32) {
     lab_out_st(p, label);
     if (P.mark != 0u && v < 0 && label != NONE && label != LM) {
         LM = label;
-        let wi = 1u + (label >> 5u);
+        let wi = label >> 5u;
         let bit = 1u << (label & 31u);
-        if ((atomicLoad(&rdma[wi]) & bit) == 0u) {
-            let old = atomicOr(&rdma[wi], bit);
+        if ((atomicLoad(&rdma.words[wi]) & bit) == 0u) {
+            let old = atomicOr(&rdma.words[wi], bit);
             if ((old & bit) == 0u) {
-                let slot = atomicAdd(&rdma[0], 1u);
-                if (slot < P.count) {
-                    let nw = ((P.din.x * P.din.y * P.din.z) >> 5u) + 1u;
-                    let o = 1u + nw + 2u * slot;
-                    atomicStore(&rdma[o], label);
-                    atomicStore(&rdma[o + 1u], bitcast<u32>(dt_ld(label)));
+                let slot = atomicAdd(&rdma.marked, 1u);
+                if (slot < rdma.list_cap) {
+                    let o = rdma.bit_words + 2u * slot;
+                    atomicStore(&rdma.words[o], label);
+                    atomicStore(&rdma.words[o + 1u], bitcast<u32>(dt_ld(label)));
                 }
             }
         }
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

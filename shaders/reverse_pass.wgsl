@@ -22,7 +22,7 @@ fn emit(k: u32, s: i32, v: i32) {
     dst_st(LO.base + k * LO.stride, v);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -9,6 +9,112 @@ use crate::cpu::rdma::Ball;
 use crate::cpu::reverse::{hamming_counts, inside, reverse_values, Site};
 use crate::error::{Error, Result};
 use crate::volume::{dims3, Grid};
+use std::time::{Duration, Instant};
+
+/// A per-voxel stage of a backend, as timed when profiling is on
+/// ([`Backend::set_profiling`]). The GPU records its kernels (`EdtFirst` ... `HammingPass`);
+/// the CPU its twins, some of which fuse several kernels (`Edt`, `PowerRdma`,
+/// `ReverseValues`, `HammingCounts`) and its host copies (`Upload`, `Download`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// A grid put on the backend (CPU: a copy).
+    Upload,
+    /// A field brought back (CPU: a copy).
+    Download,
+    /// OR reduction.
+    OrReduce,
+    /// The whole squared EDT (CPU).
+    Edt,
+    /// First EDT pass, along x (GPU).
+    EdtFirst,
+    /// Later EDT passes (GPU).
+    EdtPass,
+    /// Power labeling with the RDMA marked in its last pass (CPU).
+    PowerRdma,
+    /// One power-labeling pass (GPU; the last one marks the RDMA).
+    PowerPass,
+    /// Compaction of the RDMA marks when their list overflowed (GPU).
+    RdmaCompact,
+    /// Labels at given voxels.
+    Gather,
+    /// Initial values of the reverse transform (GPU: fill and scatter).
+    BallScatter,
+    /// The reverse transform's values: scatter and every pass (CPU).
+    ReverseValues,
+    /// One reverse-transform pass (GPU).
+    ReversePass,
+    /// The inside test of the union of balls.
+    Inside,
+    /// The object packed into bits (GPU, once per object).
+    ObjectBits,
+    /// The last reverse pass fused with the Hamming counts (GPU).
+    HammingPass,
+    /// The Hamming counts, all passes (CPU).
+    HammingCounts,
+}
+
+impl Stage {
+    /// Every stage.
+    pub const ALL: [Stage; 17] = [
+        Stage::Upload,
+        Stage::Download,
+        Stage::OrReduce,
+        Stage::Edt,
+        Stage::EdtFirst,
+        Stage::EdtPass,
+        Stage::PowerRdma,
+        Stage::PowerPass,
+        Stage::RdmaCompact,
+        Stage::Gather,
+        Stage::BallScatter,
+        Stage::ReverseValues,
+        Stage::ReversePass,
+        Stage::Inside,
+        Stage::ObjectBits,
+        Stage::HammingPass,
+        Stage::HammingCounts,
+    ];
+
+    /// Its name in reports (the GPU's are its kernels' file stems).
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Upload => "upload",
+            Stage::Download => "download",
+            Stage::OrReduce => "or_reduce",
+            Stage::Edt => "edt",
+            Stage::EdtFirst => "edt_first",
+            Stage::EdtPass => "edt_pass",
+            Stage::PowerRdma => "power_rdma",
+            Stage::PowerPass => "power_pass",
+            Stage::RdmaCompact => "rdma_compact",
+            Stage::Gather => "gather",
+            Stage::BallScatter => "ball_scatter",
+            Stage::ReverseValues => "reverse_values",
+            Stage::ReversePass => "reverse_pass",
+            Stage::Inside => "inside",
+            Stage::ObjectBits => "object_bits",
+            Stage::HammingPass => "hamming_pass",
+            Stage::HammingCounts => "hamming",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+/// Wall time of one stage, recorded when profiling is on ([`Backend::set_profiling`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageTime {
+    /// The stage.
+    pub stage: Stage,
+    /// Extents of the grid it ran on.
+    pub dims: Vec<usize>,
+    /// Start to completion, host clock (GPU: submission to completion).
+    pub time: Duration,
+}
 
 /// Per-voxel stages on one device. Fields and labels stay where the backend keeps them; only
 /// sphere lists, gathered labels and counts come back to the host.
@@ -57,6 +163,15 @@ pub trait Backend {
         sc: Scale,
         sites: &[Site],
     ) -> Result<(u64, u64)>;
+
+    /// When on, every stage is timed alone ([`Backend::take_timings`]); on the GPU each is
+    /// then submitted and waited for alone (slower: no overlap between stages). Off by
+    /// default; the default does nothing.
+    fn set_profiling(&mut self, _on: bool) {}
+    /// Stage times recorded since the last call (profiling only).
+    fn take_timings(&mut self) -> Vec<StageTime> {
+        Vec::new()
+    }
 }
 
 /// Checks that every site lies in a grid of `n` voxels (both backends call this).
@@ -92,8 +207,40 @@ pub fn check_factor(factor: usize) -> Result<()> {
 }
 
 /// The CPU twins, multi-threaded with rayon.
+///
+/// Profiling ([`Backend::set_profiling`]) is per thread: the backend is a unit value (callers
+/// write `CpuBackend`), so its switch and its recorded [`StageTime`]s live in a thread-local,
+/// shared by the `CpuBackend`s of one thread.
 #[derive(Default)]
 pub struct CpuBackend;
+
+thread_local! {
+    /// Stage times of the CPU backend on this thread; `None` when profiling is off.
+    static CPU_TIMINGS: std::cell::RefCell<Option<Vec<StageTime>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+impl CpuBackend {
+    /// Runs `f` as `stage` on a grid of `dims`, timed when profiling.
+    fn timed<T>(&mut self, stage: Stage, dims: &[usize], f: impl FnOnce() -> T) -> T {
+        if CPU_TIMINGS.with(|t| t.borrow().is_none()) {
+            return f();
+        }
+        let t = Instant::now();
+        let r = f();
+        let time = t.elapsed();
+        CPU_TIMINGS.with(|t| {
+            if let Some(v) = t.borrow_mut().as_mut() {
+                v.push(StageTime {
+                    stage,
+                    dims: dims.to_vec(),
+                    time,
+                });
+            }
+        });
+        r
+    }
+}
 
 /// One analysed level on the CPU.
 pub struct CpuLabels {
@@ -123,17 +270,19 @@ impl Backend for CpuBackend {
         f.dims().to_vec()
     }
     fn upload(&mut self, grid: &Grid) -> Result<Grid> {
-        Ok(grid.clone())
+        Ok(self.timed(Stage::Upload, grid.dims(), || grid.clone()))
     }
     fn download(&mut self, f: &Grid) -> Result<Grid> {
-        Ok(f.clone())
+        Ok(self.timed(Stage::Download, f.dims(), || f.clone()))
     }
     fn edt(&mut self, f: &Grid, border: Border) -> Result<Vec<i32>> {
-        edt(f, border)
+        self.timed(Stage::Edt, f.dims(), || edt(f, border))
     }
     fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
-        let dt = edt(f, border)?;
-        let (val, lab, balls) = power_labels_rdma(f.dims3(), f.d(), &dt);
+        let dt = self.timed(Stage::Edt, f.dims(), || edt(f, border))?;
+        let (val, lab, balls) = self.timed(Stage::PowerRdma, f.dims(), || {
+            power_labels_rdma(f.dims3(), f.d(), &dt)
+        });
         Ok((
             CpuLabels {
                 dims: f.dims().to_vec(),
@@ -151,28 +300,32 @@ impl Backend for CpuBackend {
         Ok((l.val.clone(), l.lab.clone()))
     }
     fn labels_at(&mut self, l: &CpuLabels, points: &[u32]) -> Result<Vec<u32>> {
-        points
-            .iter()
-            .map(|&p| {
-                l.lab.get(p as usize).copied().ok_or_else(|| {
-                    Error::Invalid(format!(
-                        "label query {p} outside a grid of {} voxels",
-                        l.lab.len()
-                    ))
+        self.timed(Stage::Gather, &l.dims, || {
+            points
+                .iter()
+                .map(|&p| {
+                    l.lab.get(p as usize).copied().ok_or_else(|| {
+                        Error::Invalid(format!(
+                            "label query {p} outside a grid of {} voxels",
+                            l.lab.len()
+                        ))
+                    })
                 })
-            })
-            .collect()
+                .collect()
+        })
     }
     fn or_reduce(&mut self, f: &Grid, factor: usize) -> Result<Grid> {
         check_factor(factor)?;
-        or_reduce(f, factor)
+        self.timed(Stage::OrReduce, f.dims(), || or_reduce(f, factor))
     }
     fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Grid> {
         let mut g = Grid::new(dims)?;
         check_sites(g.len(), sites)?;
         let d3 = g.dims3();
-        let val = reverse_values(d3, d3, dims.len(), Scale::UNIT, sites);
-        inside(&val, g.data_mut());
+        let val = self.timed(Stage::ReverseValues, dims, || {
+            reverse_values(d3, d3, dims.len(), Scale::UNIT, sites)
+        });
+        self.timed(Stage::Inside, dims, || inside(&val, g.data_mut()));
         Ok(g)
     }
     fn hamming(
@@ -192,6 +345,22 @@ impl Backend for CpuBackend {
                 object.dims()
             )));
         }
-        Ok(hamming_counts(ds, dq, d, sc, sites, object.data()))
+        Ok(self.timed(Stage::HammingCounts, object.dims(), || {
+            hamming_counts(ds, dq, d, sc, sites, object.data())
+        }))
+    }
+
+    fn set_profiling(&mut self, on: bool) {
+        CPU_TIMINGS.with(|t| {
+            let mut t = t.borrow_mut();
+            match (on, t.is_some()) {
+                (true, false) => *t = Some(Vec::new()),
+                (false, _) => *t = None,
+                _ => {}
+            }
+        });
+    }
+    fn take_timings(&mut self) -> Vec<StageTime> {
+        CPU_TIMINGS.with(|t| t.borrow_mut().as_mut().map(std::mem::take).unwrap_or_default())
     }
 }

@@ -857,21 +857,16 @@ fn summary(tree: &SphereTree) -> Vec<LevelSummary> {
 
 /// Hooks of a backend the generic measuring loop needs.
 trait Bench: Clocked {
-    fn set_profiling(&mut self, on: bool);
     fn read_back(&self) -> Option<u64>;
 }
 
 impl Bench for GpuBackend {
-    fn set_profiling(&mut self, on: bool) {
-        GpuBackend::set_profiling(self, on);
-    }
     fn read_back(&self) -> Option<u64> {
         Some(self.read_back_bytes())
     }
 }
 
 impl Bench for SplitCpu {
-    fn set_profiling(&mut self, _on: bool) {}
     fn read_back(&self) -> Option<u64> {
         None
     }

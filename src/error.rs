@@ -36,9 +36,49 @@ pub enum Error {
     /// No GPU adapter could be found.
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),
-    /// A GPU operation failed (validation, device loss, out of memory, mapping).
+    /// A GPU operation failed without a wgpu error to carry (device loss, a timeout, an
+    /// uncaptured error recorded by the device's handler).
     #[error("GPU: {0}")]
     Gpu(String),
+    /// A wgpu error captured in an error scope (validation, out of memory, compilation).
+    #[error("GPU: {what}: {}", one_line(source))]
+    Wgpu {
+        /// What failed (`validation`, `out of memory`, `compiling kernel ...`).
+        what: String,
+        #[source]
+        source: wgpu::Error,
+    },
+    /// Waiting for the device failed.
+    #[error("GPU: {what}: {source}")]
+    Poll {
+        what: String,
+        #[source]
+        source: wgpu::PollError,
+    },
+    /// Mapping a read-back buffer failed.
+    #[error("GPU: {what}: {source}")]
+    Map {
+        what: String,
+        #[source]
+        source: wgpu::BufferAsyncError,
+    },
+    /// Reading a mapped buffer failed.
+    #[error("GPU: {what}: {source}")]
+    MapRange {
+        what: String,
+        #[source]
+        source: wgpu::MapRangeError,
+    },
+    /// Requesting a device failed.
+    #[error("GPU: {what}: {source}")]
+    RequestDevice {
+        what: String,
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// A broken invariant of hdma itself ("cannot happen"): a bug to report.
+    #[error("internal error in {stage}: {what}")]
+    Internal { stage: &'static str, what: String },
     /// A sphere-tree file is malformed.
     #[error("{}: {msg}", path.display())]
     Tree { path: PathBuf, msg: String },
@@ -47,7 +87,21 @@ pub enum Error {
 /// Result with the crate's error.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// A wgpu error (several indented lines) as one line.
+pub(crate) fn one_line(e: &dyn std::fmt::Display) -> String {
+    let s = e.to_string();
+    let parts: Vec<&str> = s.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    parts.join(" ")
+}
+
 impl Error {
+    /// Shorthand for an [`Error::Internal`].
+    pub fn internal(stage: &'static str, what: impl Into<String>) -> Self {
+        Error::Internal {
+            stage,
+            what: what.into(),
+        }
+    }
     /// Shorthand for a format error in `path`.
     pub fn format(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
         Error::Format {

@@ -7,10 +7,11 @@
 //! chosen level in one colour each, semi-transparent over the voxels, both with Lambert shading.
 use crate::error::{Error, Result};
 use crate::gpu::device::GpuContext;
-use crate::layout::{upload, NODE_WGSL};
+use crate::gpu::kernels::Render;
+use crate::gpu::runtime;
+use crate::layout::upload;
 use crate::tree::SphereTree;
 use crate::volume::Grid;
-use bytemuck::{Pod, Zeroable};
 use std::io::Write;
 use std::path::Path;
 
@@ -51,161 +52,35 @@ pub struct Image {
 /// The background colour (RGBA) of [`render_level`].
 pub const BACKGROUND: [u8; 4] = [28, 30, 38, 255];
 
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct Params {
-    eye: [f32; 3],
-    half: f32,
-    dir: [f32; 3],
-    width: u32,
-    right: [f32; 3],
-    height: u32,
-    up: [f32; 3],
-    level: u32,
-    dims: [u32; 3],
-    alpha: f32,
-    light: [f32; 3],
-    _pad: f32,
-}
-
-const SHADER: &str = r#"
-struct Params {
-    eye: vec3<f32>,
-    half: f32,
-    dir: vec3<f32>,
-    width: u32,
-    right: vec3<f32>,
-    height: u32,
-    up: vec3<f32>,
-    level: u32,
-    dims: vec3<u32>,
-    alpha: f32,
-    light: vec3<f32>,
-    pad: f32,
-}
-@group(0) @binding(0) var<storage, read> nodes: array<Node>;
-@group(0) @binding(1) var<storage, read> levels: array<LevelRange>;
-@group(0) @binding(2) var<storage, read> occ: array<u32>;
-@group(0) @binding(3) var<storage, read_write> image: array<u32>;
-@group(0) @binding(4) var<uniform> P: Params;
-
-const BIG: f32 = 1e30;
-
-fn occupied(c: vec3<i32>) -> bool {
-    if (any(c < vec3<i32>(0)) || any(c >= vec3<i32>(P.dims))) { return false; }
-    let i = u32(c.x) + P.dims.x * (u32(c.y) + P.dims.y * u32(c.z));
-    return ((occ[i >> 5u] >> (i & 31u)) & 1u) != 0u;
-}
-
-struct Hit { t: f32, n: vec3<f32> }
-
-// Voxels in the shifted space where voxel c spans [c, c + 1] (voxel centres are at integers in
-// world space).
-fn march(o: vec3<f32>, d: vec3<f32>) -> Hit {
-    var miss: Hit;
-    miss.t = BIG;
-    miss.n = vec3<f32>(0.0);
-    let dims = vec3<f32>(P.dims);
-    let inv = 1.0 / d;
-    let t1 = (vec3<f32>(0.0) - o) * inv;
-    let t2 = (dims - o) * inv;
-    let tn = min(t1, t2);
-    let tf = max(t1, t2);
-    let t_in = max(max(tn.x, tn.y), tn.z);
-    let t_out = min(min(tf.x, tf.y), tf.z);
-    if (t_in > t_out || t_out < 0.0) { return miss; }
-    var t = max(t_in, 0.0);
-    var n = vec3<f32>(0.0);
-    if (t_in == tn.x) { n.x = -sign(d.x); } else if (t_in == tn.y) { n.y = -sign(d.y); } else { n.z = -sign(d.z); }
-    let p = o + d * (t + 1e-4);
-    var c = clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(P.dims) - vec3<i32>(1));
-    let stp = vec3<i32>(sign(d));
-    var tmax = (vec3<f32>(c) + select(vec3<f32>(0.0), vec3<f32>(1.0), d > vec3<f32>(0.0)) - o) * inv;
-    let tdelta = abs(inv);
-    let steps = P.dims.x + P.dims.y + P.dims.z + 3u;
-    for (var i = 0u; i < steps; i++) {
-        if (occupied(c)) {
-            var h: Hit;
-            h.t = t;
-            h.n = n;
-            return h;
-        }
-        n = vec3<f32>(0.0);
-        if (tmax.x < tmax.y && tmax.x < tmax.z) {
-            c.x += stp.x; t = tmax.x; tmax.x += tdelta.x; n.x = -f32(stp.x);
-        } else if (tmax.y < tmax.z) {
-            c.y += stp.y; t = tmax.y; tmax.y += tdelta.y; n.y = -f32(stp.y);
-        } else {
-            c.z += stp.z; t = tmax.z; tmax.z += tdelta.z; n.z = -f32(stp.z);
-        }
-        if (any(c < vec3<i32>(0)) || any(c >= vec3<i32>(P.dims))) { break; }
+crate::gpu::wgsl::wgsl_struct! {
+    /// Uniform parameters of the renderer's kernel (`shaders/render.wgsl`, binding 0).
+    pub struct RenderParams as "RenderParams" {
+        /// Camera position (world units).
+        eye: [f32; 3] => "vec3<f32>",
+        /// Half the picture's height in world units.
+        half: f32 => "f32",
+        /// View direction (unit).
+        dir: [f32; 3] => "vec3<f32>",
+        /// Picture width in pixels.
+        width: u32 => "u32",
+        /// Camera right (unit).
+        right: [f32; 3] => "vec3<f32>",
+        /// Picture height in pixels.
+        height: u32 => "u32",
+        /// Camera up (unit).
+        up: [f32; 3] => "vec3<f32>",
+        /// The tree level drawn.
+        level: u32 => "u32",
+        /// Grid extents.
+        dims: [u32; 3] => "vec3<u32>",
+        /// Sphere opacity.
+        alpha: f32 => "f32",
+        /// Light direction (unit).
+        light: [f32; 3] => "vec3<f32>",
+        /// Padding to 16 bytes.
+        pad: f32 => "f32",
     }
-    return miss;
 }
-
-fn palette(i: u32) -> vec3<f32> {
-    var h = i * 2654435761u;
-    h = h ^ (h >> 15u);
-    let x = f32(h & 1023u) / 1024.0;
-    return 0.55 + 0.45 * cos(6.2831853 * (vec3<f32>(x) + vec3<f32>(0.0, 0.33, 0.67)));
-}
-
-fn lambert(n: vec3<f32>) -> f32 {
-    return 0.3 + 0.7 * max(dot(n, P.light), 0.0);
-}
-
-fn pack(c: vec3<f32>) -> u32 {
-    let q = vec3<u32>(clamp(c, vec3<f32>(0.0), vec3<f32>(1.0)) * 255.0 + 0.5);
-    return q.x | (q.y << 8u) | (q.z << 16u) | (255u << 24u);
-}
-
-@compute @workgroup_size(8, 8)
-fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= P.width || id.y >= P.height) { return; }
-    let aspect = f32(P.width) / f32(P.height);
-    let u = ((f32(id.x) + 0.5) / f32(P.width) * 2.0 - 1.0) * aspect;
-    let v = 1.0 - (f32(id.y) + 0.5) / f32(P.height) * 2.0;
-    let o = P.eye + (P.right * u + P.up * v) * P.half;
-    let d = P.dir;
-
-    var col = vec3<f32>(28.0, 30.0, 38.0) / 255.0;
-    let vox = march(o + vec3<f32>(0.5), d);
-    if (vox.t < BIG) {
-        col = vec3<f32>(0.78) * lambert(vox.n);
-    }
-
-    var best = BIG;
-    var best_i = 0u;
-    var best_c = vec3<f32>(0.0);
-    if (P.level < arrayLength(&levels)) {
-        let r = levels[P.level];
-        for (var i = r.first; i < r.first + r.count; i++) {
-            let s = nodes[i];
-            let oc = o - s.center;
-            let b = dot(oc, d);
-            let h = b * b - (dot(oc, oc) - s.radius * s.radius);
-            if (h >= 0.0) {
-                let t = -b - sqrt(h);
-                if (t > 0.0 && t < best) {
-                    best = t;
-                    best_i = i;
-                    best_c = s.center;
-                }
-            }
-        }
-    }
-    if (best < BIG) {
-        let p = o + d * best;
-        let n = normalize(p - best_c);
-        let sc = palette(best_i) * lambert(n);
-        var a = P.alpha;
-        if (vox.t >= BIG) { a = min(1.0, a + 0.25); }
-        if (vox.t < best) { a = a * 0.35; }
-        col = mix(col, sc, a);
-    }
-    image[id.x + id.y * P.width] = pack(col);
-}
-"#;
 
 fn normalize(v: [f32; 3]) -> Option<[f32; 3]> {
     let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
@@ -227,7 +102,7 @@ fn camera(
     lo: [usize; 3],
     hi: [usize; 3],
     opts: &RenderOptions,
-) -> Result<Params> {
+) -> Result<RenderParams> {
     let bad = || Error::Invalid(format!("view direction {:?}", opts.view_dir));
     // Nudge zero components so that the DDA never divides by zero.
     let mut v = opts.view_dir;
@@ -251,7 +126,7 @@ fn camera(
     let eye = [0, 1, 2].map(|a| center[a] - dir[a] * 2.0 * radius);
     let light =
         normalize([0, 1, 2].map(|a| -dir[a] + 0.6 * up[a] + 0.3 * right[a])).ok_or_else(bad)?;
-    Ok(Params {
+    Ok(RenderParams {
         eye,
         half: radius * 1.1,
         dir,
@@ -263,7 +138,7 @@ fn camera(
         dims: dims.map(|n| n as u32),
         alpha: opts.sphere_alpha.clamp(0.0, 1.0),
         light,
-        _pad: 0.0,
+        pad: 0.0,
     })
 }
 
@@ -314,101 +189,40 @@ pub fn render_level(
     let params = camera(dims, lo, hi, opts)?;
     let (bufs, _, _) = upload(ctx, tree)?;
     let dev = ctx.device();
-    let storage = |label: &str, bytes: &[u8], extra: wgpu::BufferUsages| {
-        let b = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: (bytes.len() as u64).next_multiple_of(4).max(16),
-            usage: extra | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        ctx.queue().write_buffer(&b, 0, bytes);
-        b
-    };
-    let occ_buf = storage(
-        "hdma render occupancy",
-        bytemuck::cast_slice(&occ),
-        wgpu::BufferUsages::STORAGE,
-    );
-    let uni = storage(
-        "hdma render params",
-        bytemuck::bytes_of(&params),
-        wgpu::BufferUsages::UNIFORM,
-    );
-    let size = opts.width as u64 * opts.height as u64 * 4;
+    let occ_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("hdma render occupancy"),
+        size: (occ.len() * 4) as u64,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    ctx.queue()
+        .write_buffer(&occ_buf, 0, bytemuck::cast_slice(&occ));
+    let pixels = opts.width as usize * opts.height as usize;
     let image = dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some("hdma render image"),
-        size,
+        size: (pixels * 4) as u64,
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
     });
-    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("hdma render readback"),
-        size,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("hdma render"),
-        source: wgpu::ShaderSource::Wgsl(format!("{NODE_WGSL}{SHADER}").into()),
-    });
-    let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("hdma render"),
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
-    fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-        wgpu::BindGroupEntry {
-            binding,
-            resource: buf.as_entire_binding(),
-        }
-    }
-    let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("hdma render"),
-        layout: &pipeline.get_bind_group_layout(0),
-        entries: &[
-            entry(0, &bufs.nodes),
-            entry(1, &bufs.levels),
-            entry(2, &occ_buf),
-            entry(3, &image),
-            entry(4, &uni),
-        ],
-    });
-    let mut enc = dev.create_command_encoder(&Default::default());
-    {
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(opts.width.div_ceil(8), opts.height.div_ceil(8), 1);
-    }
-    enc.copy_buffer_to_buffer(&image, 0, &staging, 0, size);
-    ctx.queue().submit([enc.finish()]);
-    let (tx, rx) = std::sync::mpsc::channel();
-    staging.map_async(wgpu::MapMode::Read, .., move |r| {
-        let _ = tx.send(r);
-    });
-    dev.poll(wgpu::PollType::Wait {
-        submission_index: None,
-        timeout: None,
-    })
-    .map_err(|e| Error::Gpu(format!("render: {e}")))?;
-    ctx.check_faults()?;
-    rx.recv()
-        .map_err(|_| Error::Gpu("render: readback never completed".into()))?
-        .map_err(|e| Error::Gpu(format!("render: mapping the image: {e}")))?;
-    let rgba = staging
-        .get_mapped_range(..)
-        .map_err(|e| Error::Gpu(format!("render: mapped range: {e}")))?
-        .to_vec();
-    staging.unmap();
+    let words = runtime::scoped(ctx, || {
+        let args = Render {
+            nodes: &bufs.nodes,
+            levels: &bufs.levels,
+            occ: &occ_buf,
+            image: &image,
+        };
+        runtime::dispatch_once(ctx, &args, bytemuck::bytes_of(&params), pixels)?;
+        runtime::read_words(ctx, &image, 0, pixels, Some(RENDER_TIMEOUT))
+    })?;
     Ok(Image {
         width: opts.width,
         height: opts.height,
-        rgba,
+        rgba: bytemuck::cast_slice(&words).to_vec(),
     })
 }
+
+/// The longest wait for one picture before reporting a hang.
+const RENDER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 fn crc32(chunks: &[&[u8]]) -> u32 {
     let mut table = [0u32; 256];

@@ -3,7 +3,7 @@
 //! one storage binding per buffer — and the kernel), validated by naga and written by naga's
 //! SPIR-V back end.
 use crate::error::{Error, Result};
-use crate::gpu::kernels::{kernel_source, KernelDef, KERNELS};
+use crate::gpu::kernels::{kernel_source, Kernel, KernelDef};
 use std::path::{Path, PathBuf};
 
 /// SPIR-V words of one kernel's entry point (buffers in one binding each).
@@ -35,7 +35,7 @@ pub fn kernel_spirv(def: &KernelDef) -> Result<Vec<u32>> {
 pub fn write_spirv(dir: &Path, overwrite: bool) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut out = Vec::new();
-    for def in KERNELS {
+    for def in Kernel::ALL.iter().map(|k| k.def()) {
         let words = kernel_spirv(def)?;
         let path = dir.join(format!("{}.{}.spv", def.file, def.entry));
         let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();

@@ -18,7 +18,7 @@ fn every_kernel_has_valid_spirv() {
         .lines()
         .map(String::from)
         .collect();
-    assert_eq!(files.len(), hdma::gpu::kernels::KERNELS.len());
+    assert_eq!(files.len(), hdma::gpu::kernels::Kernel::ALL.len());
     let has_val = Command::new("spirv-val").arg("--version").output().is_ok();
     if !has_val {
         eprintln!(

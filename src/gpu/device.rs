@@ -143,7 +143,10 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::Gpu(format!("requesting a device from {}: {e}", info.name)))?;
+            .map_err(|source| Error::RequestDevice {
+                what: format!("requesting a device from {}", info.name),
+                source,
+            })?;
         Self::build(device, queue, Some(info))
     }
 
@@ -175,7 +178,7 @@ impl GpuContext {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             if let Ok(mut g) = f.lock() {
                 g.uncaptured
-                    .get_or_insert_with(|| crate::gpu::backend::one_line(&e));
+                    .get_or_insert_with(|| crate::error::one_line(&e));
             }
         }));
         let kernels = Kernels::new(&device)?;
@@ -251,7 +254,7 @@ impl GpuContext {
         let mut g = self
             .faults
             .lock()
-            .map_err(|_| Error::Gpu("fault lock poisoned".into()))?;
+            .map_err(|_| Error::internal("device", "fault lock poisoned"))?;
         if let Some(l) = &g.lost {
             return Err(Error::Gpu(l.clone()));
         }

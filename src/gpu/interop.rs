@@ -270,13 +270,7 @@ pub unsafe fn context_from_raw_vulkan(raw: RawVulkan) -> Result<GpuContext> {
 /// buffers that hdma wrote.
 pub fn finish(ctx: &GpuContext) -> Result<()> {
     ctx.queue().submit(std::iter::empty());
-    ctx.device()
-        .poll(wgpu::PollType::Wait {
-            submission_index: None,
-            timeout: None,
-        })
-        .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
-    ctx.check_faults()
+    crate::gpu::runtime::wait(ctx, None, None)
 }
 
 /// The `VkBuffer` behind `buffer`, or `None` when the context does not run on Vulkan (or the

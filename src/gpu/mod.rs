@@ -3,12 +3,20 @@
 //!
 //! - [`device`]: adapter selection ([`AdapterOptions`], `WGPU_BACKEND`, `WGPU_ADAPTER_NAME`)
 //!   and the shared [`GpuContext`] (also from a caller's own `wgpu::Device`).
-//! - [`kernels`]: the WGSL sources of `shaders/`, assembled at load time, and their pipelines.
-//! - [`backend`]: [`GpuBackend`], the [`crate::backend::Backend`] implementation.
+//! - [`kernels`]: the kernel table (one declaration per kernel, typed arguments), the WGSL
+//!   sources of `shaders/`, assembled at load time, and their pipelines; [`wgsl`]: the Rust
+//!   structs shared with WGSL and the generated prelude.
+//! - [`runtime`]: device buffers and their byte count, the read-back, error scopes, dispatch.
+//! - [`stages`]: one file per stage; [`backend`]: [`GpuBackend`], the
+//!   [`crate::backend::Backend`] implementation over them.
 pub mod backend;
 pub mod device;
 pub mod interop;
 pub mod kernels;
+pub mod runtime;
+pub mod stages;
+pub mod wgsl;
 
-pub use backend::{DevBuf, GpuBackend, GpuField, GpuLabels, StageTime};
+pub use crate::backend::{Stage, StageTime};
+pub use backend::{DevBuf, GpuBackend, GpuField, GpuLabels};
 pub use device::{AdapterOptions, GpuContext};

@@ -1,0 +1,90 @@
+//! The RDMA marks filled by the last power pass ([`RdmaHeader`], then the bits, then a list of
+//! `(index, dt)` pairs) and the ball list read from them: the list itself, or, when it
+//! overflowed, the bits compacted by `rdma_compact`.
+use crate::backend::Stage;
+use crate::cpu::rdma::Ball;
+use crate::error::{Error, Result};
+use crate::gpu::kernels::{dims4, Params, RdmaCompact, RdmaHeader, RDMA_HEADER_WORDS};
+use crate::gpu::runtime::{DevBuf, PlainBuf, Recorder, Runtime};
+use crate::volume::dims3;
+
+/// The marks buffer of one medial axis.
+pub(crate) struct Marks {
+    pub buf: PlainBuf,
+    header: RdmaHeader,
+}
+
+impl Marks {
+    /// A cleared marks buffer for `n` voxels, its header written.
+    pub fn new(rt: &mut Runtime, rec: &mut Recorder, n: usize) -> Result<Self> {
+        let lim = rt.ctx.device.limits();
+        let max_words = (lim.max_storage_buffer_binding_size.min(lim.max_buffer_size) / 4) as usize;
+        let nw = (n >> 5) + 1;
+        if RDMA_HEADER_WORDS + nw > max_words {
+            return Err(Error::Gpu(format!(
+                "RDMA marks of {n} voxels exceed the device's largest storage binding"
+            )));
+        }
+        let cap = (n / 32)
+            .max(1024)
+            .min((max_words - RDMA_HEADER_WORDS - nw) / 2);
+        let buf = rt.plain(RDMA_HEADER_WORDS + nw + 2 * cap, "hdma rdma marks")?;
+        let header = RdmaHeader {
+            marked: 0,
+            bit_words: nw as u32,
+            list_cap: cap as u32,
+            pad: 0,
+        };
+        // The header goes with the next submission, before the recorded clear of the rest.
+        rt.ctx
+            .queue
+            .write_buffer(&buf, 0, bytemuck::bytes_of(&header));
+        rt.clear_from(rec, &buf, std::mem::size_of::<RdmaHeader>() as u64);
+        Ok(Marks { buf, header })
+    }
+
+    /// The marked balls in increasing index order (after the marking pass was submitted).
+    pub fn balls(&self, rt: &mut Runtime, dims: &[usize], dt: &DevBuf) -> Result<Vec<Ball>> {
+        let marked = rt.read_words(&self.buf, 0, 1)?.first().copied().unwrap_or(0) as usize;
+        let mut balls = Vec::with_capacity(marked);
+        if marked == 0 {
+            return Ok(balls);
+        }
+        let (nw, cap) = (
+            self.header.bit_words as usize,
+            self.header.list_cap as usize,
+        );
+        let words = if marked <= cap {
+            rt.read_words(&self.buf, RDMA_HEADER_WORDS + nw, 2 * marked)?
+        } else {
+            // The list overflowed: compact the marked bits.
+            let d = dims3(dims);
+            let mut rec = rt.recorder(dims);
+            let list = rt.plain(2 * marked, "hdma rdma list")?;
+            let cursor = rt.plain(1, "hdma cursor")?;
+            rt.clear(&mut rec, &cursor);
+            let p = Params {
+                din: dims4(d),
+                dout: dims4(d),
+                list_cap: marked as u32,
+                ..Default::default()
+            };
+            let args = RdmaCompact {
+                rdma: &self.buf,
+                dt,
+                list: &list,
+                cursor: &cursor,
+            };
+            rt.dispatch(&mut rec, &args, p, dt.len())?;
+            rt.stage(&mut rec, Stage::RdmaCompact)?;
+            rt.submit(rec);
+            rt.read_words(&list, 0, 2 * marked)?
+        };
+        balls.extend(words.chunks_exact(2).map(|w| Ball {
+            index: w[0],
+            r2: w[1] as i32,
+        }));
+        balls.sort_unstable();
+        Ok(balls)
+    }
+}
