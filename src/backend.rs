@@ -361,6 +361,11 @@ impl Backend for CpuBackend {
         });
     }
     fn take_timings(&mut self) -> Vec<StageTime> {
-        CPU_TIMINGS.with(|t| t.borrow_mut().as_mut().map(std::mem::take).unwrap_or_default())
+        CPU_TIMINGS.with(|t| {
+            t.borrow_mut()
+                .as_mut()
+                .map(std::mem::take)
+                .unwrap_or_default()
+        })
     }
 }

@@ -142,10 +142,12 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|source| Error::RequestDevice {
-                what: format!("requesting a device from {}", info.name),
-                source,
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&desc)).map_err(|source| {
+                Error::RequestDevice {
+                    what: format!("requesting a device from {}", info.name),
+                    source,
+                }
             })?;
         Self::build(device, queue, Some(info))
     }

@@ -228,7 +228,11 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
 /// The workgroup grid of `threads` threads: `(x, y)` with `x ≤` the device's limit.
 pub(crate) fn workgroups(ctx: &GpuContext, threads: usize) -> Result<(u32, u32)> {
     let groups = (threads as u64).div_ceil(WORKGROUP as u64);
-    let maxd = ctx.device.limits().max_compute_workgroups_per_dimension.max(1) as u64;
+    let maxd = ctx
+        .device
+        .limits()
+        .max_compute_workgroups_per_dimension
+        .max(1) as u64;
     let x = groups.min(maxd);
     let y = groups.div_ceil(x.max(1));
     if y > maxd {
@@ -267,11 +271,7 @@ fn bound<'a>(
         match (b, bd.chunked) {
             (Bind::Chunked(d), true) => {
                 for c in 0..chunks as usize {
-                    out.push(
-                        d.parts
-                            .get(c)
-                            .unwrap_or(dummy[bd.read_write() as usize]),
-                    );
+                    out.push(d.parts.get(c).unwrap_or(dummy[bd.read_write() as usize]));
                 }
             }
             (Bind::Plain(buf), false) => out.push(buf),
@@ -453,7 +453,6 @@ impl Runtime {
         }
         Ok(())
     }
-
 
     /// Device bytes held now.
     pub fn device_bytes(&self) -> u64 {
@@ -689,7 +688,12 @@ impl Runtime {
             self.groups.clear();
             self.groups_frees = frees;
         }
-        let key = (k, chunks, self.shift, bufs.iter().map(|b| (*b).clone()).collect::<Vec<_>>());
+        let key = (
+            k,
+            chunks,
+            self.shift,
+            bufs.iter().map(|b| (*b).clone()).collect::<Vec<_>>(),
+        );
         let bg = match self.groups.get(&key) {
             Some(g) => g.clone(),
             None => {

@@ -45,7 +45,11 @@ impl Marks {
 
     /// The marked balls in increasing index order (after the marking pass was submitted).
     pub fn balls(&self, rt: &mut Runtime, dims: &[usize], dt: &DevBuf) -> Result<Vec<Ball>> {
-        let marked = rt.read_words(&self.buf, 0, 1)?.first().copied().unwrap_or(0) as usize;
+        let marked = rt
+            .read_words(&self.buf, 0, 1)?
+            .first()
+            .copied()
+            .unwrap_or(0) as usize;
         let mut balls = Vec::with_capacity(marked);
         if marked == 0 {
             return Ok(balls);

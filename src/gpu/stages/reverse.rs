@@ -109,8 +109,16 @@ pub(crate) fn union_of_balls(rt: &mut Runtime, dims: &[usize], sites: &[Site]) -
         let mut rec = rt.recorder(dims);
         let v = record_scatter(rt, &mut rec, n, sites)?;
         let mut spare = Vec::new();
-        let (v, _) =
-            record_reverse(rt, &mut rec, v, d3, d3, 0..dims.len(), Scale::UNIT, &mut spare)?;
+        let (v, _) = record_reverse(
+            rt,
+            &mut rec,
+            v,
+            d3,
+            d3,
+            0..dims.len(),
+            Scale::UNIT,
+            &mut spare,
+        )?;
         drop(spare);
         let out = rt.alloc(n, "hdma field");
         let args = Inside { val: &v, dst: &out };
