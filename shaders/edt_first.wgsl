@@ -1,7 +1,12 @@
 // Squared EDT, first pass (along x): squared distance to the nearest background voxel of the
 // line. One thread per line. Twin of src/cpu/edt.rs::edt_first; the forward distances are kept
 // in the output line (the CPU keeps them in a scratch vector).
-// Bindings: field (u32 occupancy, read), dst (i32, write).
+// Bindings: field (occupancy, 1 bit per voxel: bit p & 31 of word p >> 5; read), dst (i32,
+// write).
+
+fn field_bit(p: u32) -> u32 {
+    return (field_ld(p >> 5u) >> (p & 31u)) & 1u;
+}
 
 @compute @workgroup_size(WG)
 fn main(
@@ -21,7 +26,7 @@ fn main(
     for (var i: u32 = 0u; i < n; i = i + 1u) {
         let p = base + i;
         var fw: i32 = INF;
-        if (field_ld(p) == 0u) {
+        if (field_bit(p) == 0u) {
             last = i32(i);
             fw = 0;
         } else if (last != INF) {
@@ -33,7 +38,7 @@ fn main(
     for (var ii: u32 = n; ii > 0u; ii = ii - 1u) {
         let i = ii - 1u;
         let p = base + i;
-        if (field_ld(p) == 0u) {
+        if (field_bit(p) == 0u) {
             last = i32(i);
         }
         var dist = dst_ld(p);

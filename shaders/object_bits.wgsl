@@ -1,7 +1,11 @@
 // The object packed 32 voxels to a word along P.axis, word-major: bit (k & 31) of word
 // (k >> 5) * lines + l is voxel k of line l (lines = P.lines, numbered as line_of over the
 // extents P.dout). One thread per word. Twin of src/cpu/reverse.rs::object_bits.
-// Bindings: object (u32, read), bits (u32, write).
+// Bindings: object (1 bit per voxel, linear order; read), bits (u32, write).
+
+fn object_bit(p: u32) -> u32 {
+    return (object_ld(p >> 5u) >> (p & 31u)) & 1u;
+}
 
 @compute @workgroup_size(WG)
 fn main(
@@ -24,7 +28,7 @@ fn main(
         if (k >= n) {
             break;
         }
-        if (object_ld(line.base + k * line.stride) != 0u) {
+        if (object_bit(line.base + k * line.stride) != 0u) {
             word = word | (1u << b);
         }
     }

@@ -44,7 +44,8 @@ use crate::volume::Grid;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// An occupancy grid on the device: one `u32` (0 or 1) per voxel.
+/// An occupancy grid on the device: 1 bit per voxel, in linear order (bit `i & 31` of word
+/// `i >> 5`).
 pub struct GpuField {
     pub(crate) dims: Vec<usize>,
     pub(crate) buf: DevBuf,
@@ -58,9 +59,13 @@ impl GpuField {
     pub fn dims(&self) -> &[usize] {
         &self.dims
     }
-    /// The device buffer.
+    /// The device buffer (`voxels().div_ceil(32)` words of bits).
     pub fn buffer(&self) -> &DevBuf {
         &self.buf
+    }
+    /// Number of voxels.
+    pub fn voxels(&self) -> usize {
+        self.dims.iter().product()
     }
 }
 
@@ -216,8 +221,8 @@ impl Backend for GpuBackend {
     fn upload(&mut self, grid: &Grid) -> Result<GpuField> {
         self.check_voxels(grid.dims(), grid.len())?;
         self.rt.scoped(|rt| {
-            let buf = rt.alloc(grid.len(), "hdma field");
-            let words: Vec<u32> = grid.data().iter().map(|&v| (v != 0) as u32).collect();
+            let words = pack_bits(grid.data());
+            let buf = rt.alloc(words.len(), "hdma field");
             rt.write_devbuf(&buf, &words);
             Ok(GpuField {
                 dims: grid.dims().to_vec(),
@@ -229,7 +234,9 @@ impl Backend for GpuBackend {
 
     fn download(&mut self, f: &GpuField) -> Result<Grid> {
         let words = self.rt.scoped(|rt| rt.read_devbuf(&f.buf))?;
-        Grid::from_data(&f.dims, words.into_iter().map(|w| (w != 0) as u8).collect())
+        let n = f.voxels();
+        let data = (0..n).map(|i| ((words[i >> 5] >> (i & 31)) & 1) as u8);
+        Grid::from_data(&f.dims, data.collect())
     }
 
     fn edt(&mut self, f: &GpuField, border: Border) -> Result<Vec<i32>> {
@@ -295,6 +302,17 @@ impl Backend for GpuBackend {
     }
 }
 
+/// Occupancy bytes (0 = outside) packed 1 bit per voxel, 32 to a word (at least one word).
+fn pack_bits(data: &[u8]) -> Vec<u32> {
+    let mut words = vec![0u32; data.len().div_ceil(32).max(1)];
+    for (w, c) in words.iter_mut().zip(data.chunks(32)) {
+        for (b, &v) in c.iter().enumerate() {
+            *w |= ((v != 0) as u32) << b;
+        }
+    }
+    words
+}
+
 /// Device bytes per finest voxel of a whole build at peak ([`GpuBackend::peak_device_bytes`]
 /// on bunny-128 and Al.100, BENCHMARKS.md), rounded up.
-pub const DEVICE_BYTES_PER_VOXEL: u64 = 32;
+pub const DEVICE_BYTES_PER_VOXEL: u64 = 21;

@@ -16,7 +16,7 @@ pub(crate) fn record(
     border: Border,
 ) -> Result<(DevBuf, Option<DevBuf>)> {
     let d = dims3(&f.dims);
-    let n = f.buf.len();
+    let n = f.voxels();
     let border = match border {
         Border::Background => 0,
         Border::Ignore => 1,

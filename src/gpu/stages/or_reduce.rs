@@ -13,7 +13,8 @@ pub(crate) fn or_reduce(rt: &mut Runtime, f: &GpuField, factor: usize) -> Result
     let n = check_dims(&cd)?;
     rt.scoped(|rt| {
         let mut rec = rt.recorder(&f.dims);
-        let out = rt.alloc(n, "hdma field");
+        let words = n.div_ceil(32);
+        let out = rt.alloc(words, "hdma field");
         let p = Params {
             din: dims4(dims3(&f.dims)),
             dout: dims4(dims3(&cd)),
@@ -24,7 +25,7 @@ pub(crate) fn or_reduce(rt: &mut Runtime, f: &GpuField, factor: usize) -> Result
             fine: &f.buf,
             coarse: &out,
         };
-        rt.dispatch(&mut rec, &args, p, n)?;
+        rt.dispatch(&mut rec, &args, p, words)?;
         rt.stage(&mut rec, Stage::OrReduce)?;
         rt.submit(rec);
         Ok(GpuField {

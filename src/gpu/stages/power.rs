@@ -19,7 +19,7 @@ pub(crate) fn medial_axis(
     border: Border,
 ) -> Result<(GpuLabels, Vec<Ball>)> {
     let d = dims3(&f.dims);
-    let n = f.buf.len();
+    let n = f.voxels();
     let mut rec = rt.recorder(&f.dims);
     let (dt, spare) = edt::record(rt, &mut rec, f, border)?;
     let marks = rdma::Marks::new(rt, &mut rec, n)?;

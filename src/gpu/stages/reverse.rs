@@ -120,9 +120,14 @@ pub(crate) fn union_of_balls(rt: &mut Runtime, dims: &[usize], sites: &[Site]) -
             &mut spare,
         )?;
         drop(spare);
-        let out = rt.alloc(n, "hdma field");
+        let words = n.div_ceil(32);
+        let out = rt.alloc(words, "hdma field");
         let args = Inside { val: &v, dst: &out };
-        rt.dispatch(&mut rec, &args, Params::default(), n)?;
+        let p = Params {
+            dout: dims4(d3),
+            ..Default::default()
+        };
+        rt.dispatch(&mut rec, &args, p, words)?;
         rt.stage(&mut rec, Stage::Inside)?;
         rt.submit(rec);
         Ok(GpuField {
