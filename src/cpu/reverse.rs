@@ -2,7 +2,9 @@
 //! finest grid: sites on a (coarse) lattice, weight W, query q inside iff
 //! `min_c |X_q − P_c|² − W_c < 0`. Separable, one axis at a time; each pass may move its axis
 //! from the site lattice to the query lattice (`Scale`). CPU twins of
-//! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl` and `shaders/hamming.wgsl`.
+//! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl`, `shaders/inside.wgsl` and
+//! `shaders/hamming_pass.wgsl` ([`hamming`] is the reference the fused [`hamming_counts`] is
+//! tested against).
 use super::envelope::{
     envelope_line, envelope_stack, inside_interval, line_count, line_of, Scale, SharedMut, INF,
 };

@@ -6,7 +6,8 @@
 //! - [`kernels`]: the kernel table (one declaration per kernel, typed arguments), the WGSL
 //!   sources of `shaders/`, assembled at load time, and their pipelines; [`wgsl`]: the Rust
 //!   structs shared with WGSL and the generated prelude.
-//! - [`runtime`]: device buffers and their byte count, the read-back, error scopes, dispatch.
+//! - [`runtime`]: device buffers and their byte count, the read-back, error scopes, dispatch
+//!   with cached uniform buffers and bind groups.
 //! - [`stages`]: one file per stage; [`backend`]: [`GpuBackend`], the
 //!   [`crate::backend::Backend`] implementation over them.
 pub mod backend;

@@ -1,0 +1,134 @@
+//! Waiting on the device, the one read-back of the crate, and error scopes.
+use crate::error::{Error, Result};
+use crate::gpu::device::GpuContext;
+use std::time::{Duration, Instant};
+
+/// Waits for `idx` (or everything submitted), reporting a timeout or device loss.
+pub(crate) fn wait(
+    ctx: &GpuContext,
+    idx: Option<wgpu::SubmissionIndex>,
+    timeout: Option<Duration>,
+) -> Result<()> {
+    ctx.device
+        .poll(wgpu::PollType::Wait {
+            submission_index: idx,
+            timeout,
+        })
+        .map_err(|source| {
+            // A lost device explains a failed wait.
+            ctx.check_faults().err().unwrap_or(Error::Poll {
+                what: "waiting for the device".into(),
+                source,
+            })
+        })?;
+    ctx.check_faults()
+}
+
+/// Copies `words` u32 from `src` at word `offset` back to the host: the one read-back of the
+/// crate (backend and renderer), safe when several threads share the context.
+pub(crate) fn read_words(
+    ctx: &GpuContext,
+    src: &wgpu::Buffer,
+    offset: usize,
+    words: usize,
+    timeout: Option<Duration>,
+) -> Result<Vec<u32>> {
+    if words == 0 {
+        return Ok(Vec::new());
+    }
+    let size = (words * 4) as u64;
+    let dev = &ctx.device;
+    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("hdma staging"),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("hdma read"),
+    });
+    enc.copy_buffer_to_buffer(src, (offset * 4) as u64, &staging, 0, size);
+    let idx = ctx.queue.submit([enc.finish()]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        let _ = tx.send(r);
+    });
+    wait(ctx, Some(idx), timeout)?;
+    // The map callback runs inside whichever thread polls the device next: when another
+    // thread shares the context, it may be that thread, a little later. So poll and wait
+    // on the channel until the callback arrives, a fault shows, or the timeout passes.
+    let deadline = timeout.and_then(|t| Instant::now().checked_add(t));
+    let r = loop {
+        match rx.try_recv() {
+            Ok(r) => break r,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                return Err(Error::internal("read-back", "a buffer map was dropped"))
+            }
+            Err(std::sync::mpsc::TryRecvError::Empty) => {}
+        }
+        dev.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout,
+        })
+        .map_err(|source| Error::Poll {
+            what: "waiting for a buffer map".into(),
+            source,
+        })?;
+        ctx.check_faults()?;
+        if let Ok(r) = rx.recv_timeout(Duration::from_millis(2)) {
+            break r;
+        }
+        if deadline.is_some_and(|d| Instant::now() > d) {
+            return Err(Error::Gpu("buffer map never completed".into()));
+        }
+    };
+    r.map_err(|source| Error::Map {
+        what: "mapping a read-back buffer".into(),
+        source,
+    })?;
+    let out = {
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|source| Error::MapRange {
+                what: "reading a mapped buffer".into(),
+                source,
+            })?;
+        bytemuck::cast_slice::<u8, u32>(&view).to_vec()
+    };
+    staging.unmap();
+    Ok(out)
+}
+
+/// Runs `f` inside validation and out-of-memory error scopes; a device fault, then a captured
+/// error, wins over `f`'s result.
+pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    ctx.check_faults()?;
+    let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let val = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let r = f();
+    let ve = pollster::block_on(val.pop());
+    let oe = pollster::block_on(oom.pop());
+    // A lost device explains any validation error that follows it; its callback only runs
+    // when the device is polled.
+    if ve.is_some() || oe.is_some() || r.is_err() {
+        let _ = ctx.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(Duration::from_secs(5)),
+        });
+    }
+    ctx.check_faults()?;
+    if let Some(source) = ve {
+        return Err(Error::Wgpu {
+            what: "validation".into(),
+            source,
+        });
+    }
+    if let Some(source) = oe {
+        return Err(Error::Wgpu {
+            what: "out of memory".into(),
+            source,
+        });
+    }
+    r
+}
+
