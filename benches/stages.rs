@@ -9,10 +9,10 @@
 //! For timings of real volumes, peak memory and peers, use `hdma bench` and `benches/peers.sh`.
 use divan::Bencher;
 use hdma::backend::{Backend, CpuBackend};
-use hdma::cpu::edt::Border;
-use hdma::cpu::envelope::Scale;
-use hdma::cpu::reverse::Site;
 use hdma::gpu::GpuBackend;
+use hdma::medial::Border;
+use hdma::medial::Scale;
+use hdma::medial::Site;
 use hdma::tree::{build, BuildOptions};
 use hdma::volume::Grid;
 use std::sync::{Mutex, MutexGuard, OnceLock};

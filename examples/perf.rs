@@ -113,8 +113,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// Per-pass times of the medial axis (EDT x, y, z; power x, y, z with the RDMA marks), CPU
 /// twin and GPU (profiled), medians of `reps` runs.
 fn medial(g: &hdma::volume::Grid, reps: usize, with_gpu: bool, with_cpu: bool) {
-    use hdma::cpu::edt::{edt_first, edt_pass, Border};
+    use hdma::cpu::edt::{edt_first, edt_pass};
     use hdma::cpu::power::power_pass_marking;
+    use hdma::medial::Border;
     use std::sync::atomic::AtomicU32;
     use std::time::Instant;
     let d = g.dims3();

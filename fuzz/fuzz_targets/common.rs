@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use hdma::backend::CpuBackend;
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::mesh::{voxelize, Mesh, VoxelizeOptions};
 use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::volume::{Grid, Image};

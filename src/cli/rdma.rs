@@ -4,7 +4,7 @@ use super::{write_bytes, Common};
 use anyhow::{Context, Result};
 use clap::Args;
 use hdma::backend::Backend;
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::volume::coords;
 
 /// `hdma rdma INPUT -o OUT`.

@@ -1,7 +1,7 @@
 //! The options of a tree build, shared by `build`, `batch` and `robot`.
 use anyhow::Result;
 use clap::Args;
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::tree::{Algorithm, BuildOptions};
 
 /// The options of a tree build, shared by `build` and `batch`.

@@ -6,32 +6,9 @@ use super::envelope::{
     TILE,
 };
 use crate::error::{Error, Result};
+use crate::medial::Border;
 use crate::volume::Grid;
 use rayon::prelude::*;
-
-/// What lies outside the grid.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Border {
-    /// Everything outside the grid is background: no ball leaves the grid.
-    #[default]
-    Background,
-    /// Only in-grid background voxels count (DGtal's convention).
-    Ignore,
-}
-
-impl std::str::FromStr for Border {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "background" => Ok(Border::Background),
-            "ignore" => Ok(Border::Ignore),
-            _ => Err(Error::Invalid(format!(
-                "border mode '{s}': expected background or ignore"
-            ))),
-        }
-    }
-}
 
 /// Pass along axis 0 over line `l`: `out = (distance to the nearest background voxel)²`.
 pub fn edt_first(d: [usize; 3], border: Border, f: &[u8], out: &mut [i32]) {
@@ -127,37 +104,4 @@ pub fn edt(grid: &Grid, border: Border) -> Result<Vec<i32>> {
         std::mem::swap(&mut a, &mut b);
     }
     Ok(a)
-}
-
-/// Brute force squared EDT, for tests: O(n²).
-pub fn edt_brute(grid: &Grid, border: Border) -> Vec<i64> {
-    let d = grid.dims3();
-    let bg: Vec<[i64; 3]> = (0..grid.len())
-        .filter(|&i| !grid.get(i))
-        .map(|i| {
-            let c = grid.coords(i);
-            [c[0] as i64, c[1] as i64, c[2] as i64]
-        })
-        .collect();
-    (0..grid.len())
-        .map(|i| {
-            if !grid.get(i) {
-                return 0;
-            }
-            let c = grid.coords(i);
-            let c = [c[0] as i64, c[1] as i64, c[2] as i64];
-            let mut best = i64::MAX;
-            for q in &bg {
-                let s: i64 = (0..3).map(|a| (c[a] - q[a]).pow(2)).sum();
-                best = best.min(s);
-            }
-            if border == Border::Background {
-                for a in 0..grid.d() {
-                    let e = (c[a] + 1).min(d[a] as i64 - c[a]);
-                    best = best.min(e * e);
-                }
-            }
-            best
-        })
-        .collect()
 }

@@ -6,31 +6,12 @@
 //! `min_j (X_k − P_j)² + g[j]` and, among minimal sites, the one with the LARGER `j` (DGtal's
 //! tie rule). The stack lives in the output line itself, packed as `s | t << 16` (both < 2¹⁶):
 //! entry q is only read at queries k ≥ q, and k = q is read before it is overwritten.
+use crate::medial::Scale;
 
 /// No site / infinite distance.
 pub const INF: i32 = i32::MAX;
 /// No label.
 pub const NONE: u32 = u32::MAX;
-
-/// Positions of sites and queries on the line, in a common unit.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Scale {
-    /// Query k sits at `qs·k`.
-    pub qs: i32,
-    /// Site j sits at `ps·j + po`.
-    pub ps: i32,
-    /// Offset of site 0.
-    pub po: i32,
-}
-
-impl Scale {
-    /// Sites and queries on the same grid.
-    pub const UNIT: Scale = Scale {
-        qs: 1,
-        ps: 1,
-        po: 0,
-    };
-}
 
 /// `ceil(a / b)` for `b > 0`, with truncating division as in WGSL.
 #[inline]

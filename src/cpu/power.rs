@@ -4,7 +4,7 @@ use super::envelope::{
     envelope_unit, line_count, line_of, load_tile, store_tile, tile_count, tile_of, SharedMut, INF,
     NONE, TILE,
 };
-use super::rdma::Ball;
+use crate::medial::Ball;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, Ordering};
 
@@ -207,26 +207,4 @@ pub fn power_labels_rdma(
         }
     }
     (va, la, balls)
-}
-
-/// Brute force labels, for tests: argmin power over all sites, ties to the larger linear index
-/// (the same as larger z, then y, then x).
-pub fn power_labels_brute(dims: [usize; 3], dt: &[i32]) -> (Vec<i64>, Vec<u32>) {
-    let sites: Vec<usize> = (0..dt.len()).filter(|&i| dt[i] > 0).collect();
-    let c = |i: usize| crate::volume::coords(dims, i);
-    (0..dt.len())
-        .map(|q| {
-            let cq = c(q);
-            let mut best = (i64::MAX, NONE);
-            for &s in &sites {
-                let cs = c(s);
-                let d2: i64 = (0..3).map(|a| (cq[a] as i64 - cs[a] as i64).pow(2)).sum();
-                let p = d2 - dt[s] as i64;
-                if p <= best.0 {
-                    best = (p, s as u32);
-                }
-            }
-            best
-        })
-        .unzip()
 }

@@ -1,15 +1,7 @@
 //! Reduced discrete medial axis: site c belongs iff some voxel p has label(p) = c and
 //! σ_c(p) < 0. CPU twins of `shaders/rdma_mark.wgsl` and `shaders/rdma_compact.wgsl`.
 use super::envelope::NONE;
-
-/// A ball of a level: centre as a linear index of its grid, squared radius (open ball).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct Ball {
-    /// Linear index of the centre.
-    pub index: u32,
-    /// Squared radius: the ball is `{ q : |q − c|² < r2 }`.
-    pub r2: i32,
-}
+use crate::medial::Ball;
 
 /// Marks the site of every voxel that lies strictly inside its site's ball.
 pub fn rdma_mark(val: &[i32], lab: &[u32], mark: &mut [u32]) {

@@ -2,24 +2,21 @@
 //! finest grid: sites on a (coarse) lattice, weight W, query q inside iff
 //! `min_c |X_q − P_c|² − W_c < 0`. Separable, one axis at a time; each pass may move its axis
 //! from the site lattice to the query lattice (`Scale`). CPU twins of
-//! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl` and `shaders/hamming.wgsl`.
+//! `shaders/ball_scatter.wgsl`, `shaders/reverse_pass.wgsl`, `shaders/inside.wgsl` and
+//! `shaders/hamming_pass.wgsl` ([`hamming`] is the reference the fused [`hamming_counts`] is
+//! tested against).
 use super::envelope::{
-    envelope_line, envelope_stack, inside_interval, line_count, line_of, Scale, SharedMut, INF,
+    envelope_line, envelope_stack, inside_interval, line_count, line_of, SharedMut, INF,
 };
 use crate::error::{Error, Result};
+use crate::medial::Scale;
+use crate::medial::Site;
 use crate::volume::Grid;
 use rayon::prelude::*;
 
 /// The largest weight the kernels accept: keeps every separator inside `i32` (see
 /// [`crate::volume::MAX_AXIS`]).
 pub const MAX_WEIGHT: i64 = 1 << 28;
-
-/// A site for the reverse transform: linear index in the site lattice and weight.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Site {
-    pub index: u32,
-    pub weight: i32,
-}
 
 /// Checks that a weight is in the supported range.
 pub fn check_weight(w: i64) -> Result<i32> {
@@ -264,20 +261,4 @@ pub fn hamming_counts(
     let axis = d - 1;
     let bits = object_bits(dq, axis, object);
     hamming_pass(cur_dims, dq, axis, sc, &cur, &bits)
-}
-
-/// Brute-force union of balls, for tests.
-pub fn reverse_edt_brute(dims: &[usize], balls: &[(u32, i64)]) -> Grid {
-    let mut g = Grid::new(dims).expect("dims");
-    let d3 = g.dims3();
-    for i in 0..g.len() {
-        let q = g.coords(i);
-        let inside = balls.iter().any(|&(c, r2)| {
-            let c = crate::volume::coords(d3, c as usize);
-            let d2: i64 = (0..3).map(|a| (q[a] as i64 - c[a] as i64).pow(2)).sum();
-            d2 < r2
-        });
-        g.set(i, inside);
-    }
-    g
 }

@@ -88,6 +88,14 @@ fn backends_name(b: wgpu::Backends) -> String {
 }
 
 impl GpuContext {
+    /// Compiles every one-chunk kernel again on this device (what [`GpuContext::new`] does
+    /// after opening it) and drops the result: `hdma bench` times device creation and
+    /// pipeline compilation apart with it.
+    pub fn compile_kernels_again(&self) -> Result<()> {
+        drop(crate::gpu::kernels::Kernels::new(self.device())?);
+        Ok(())
+    }
+
     /// Opens the adapter chosen by [`AdapterOptions::from_env`].
     pub fn new() -> Result<Self> {
         Self::with_options(&AdapterOptions::from_env())
@@ -142,8 +150,13 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::Gpu(format!("requesting a device from {}: {e}", info.name)))?;
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&desc)).map_err(|source| {
+                Error::RequestDevice {
+                    what: format!("requesting a device from {}", info.name),
+                    source,
+                }
+            })?;
         Self::build(device, queue, Some(info))
     }
 
@@ -175,7 +188,7 @@ impl GpuContext {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             if let Ok(mut g) = f.lock() {
                 g.uncaptured
-                    .get_or_insert_with(|| crate::gpu::backend::one_line(&e));
+                    .get_or_insert_with(|| crate::error::one_line(&e));
             }
         }));
         let kernels = Kernels::new(&device)?;
@@ -251,7 +264,7 @@ impl GpuContext {
         let mut g = self
             .faults
             .lock()
-            .map_err(|_| Error::Gpu("fault lock poisoned".into()))?;
+            .map_err(|_| Error::internal("device", "fault lock poisoned"))?;
         if let Some(l) = &g.lost {
             return Err(Error::Gpu(l.clone()));
         }

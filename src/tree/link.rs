@@ -1,6 +1,6 @@
 //! From power labels to the balls they name.
-use crate::cpu::rdma::Ball;
 use crate::error::{Error, Result};
+use crate::medial::Ball;
 
 /// Index of the ball of a label (balls in increasing index order).
 pub(super) fn ball_of(balls: &[Ball], label: u32) -> Result<u32> {

@@ -21,9 +21,9 @@ mod paper;
 mod tight;
 
 use crate::backend::Backend;
-use crate::cpu::edt::Border;
-use crate::cpu::rdma::Ball;
 use crate::error::{Error, Result};
+use crate::medial::Ball;
+use crate::medial::Border;
 use crate::volume::{coords, dims3, Grid};
 use lattice::{FBall, Q};
 use serde::{Deserialize, Serialize};

@@ -6,9 +6,10 @@ use super::{
     BuildOptions, BuildStats, Sphere, Work,
 };
 use crate::backend::Backend;
-use crate::cpu::rdma::Ball;
-use crate::cpu::reverse::{check_weight, Site};
+use crate::cpu::reverse::check_weight;
 use crate::error::{Error, Result};
+use crate::medial::Ball;
+use crate::medial::Site;
 use crate::volume::{coords, dims3, index, Grid};
 use std::collections::BTreeSet;
 use std::time::Instant;

@@ -113,7 +113,6 @@ pub fn parse_tree(path: &Path, bytes: &[u8]) -> Result<SphereTree> {
     Ok(tree)
 }
 
-
 mod fields;
 mod leaf;
 mod raster;
@@ -134,7 +133,6 @@ pub struct VerifyOptions {
     /// tree of a bounded mesh; 0: it must match exactly). Never less.
     pub leaf_growth: f64,
 }
-
 
 /// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.
 pub fn verify(tree: &SphereTree, grid: &Grid) -> Report {

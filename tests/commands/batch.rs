@@ -1,6 +1,7 @@
 //! `hdma batch`: a batch of 40+ items with broken files mixed in completes and records the
 //! broken ones; a rerun builds nothing; a killed run leaves no partial output and the rerun
 //! finishes; shards 1/3 + 2/3 + 3/3 give exactly the unsharded outputs.
+use crate::common::hdma;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -10,13 +11,6 @@ fn data(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data")
         .join(rel)
-}
-
-fn hdma(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
 }
 
 /// A manifest of 44 items: 36 generated shapes, 5 DGtal volumes, 3 broken files.
@@ -214,7 +208,7 @@ fn batch_resume_kill_and_shards() {
 
 #[test]
 fn batch_on_the_gpu_matches_the_cpu() {
-    if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() {
+    if crate::common::may_skip_gpu() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

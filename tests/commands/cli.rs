@@ -1,14 +1,7 @@
 //! The command line as a user meets it: the default job, the commands' outputs, and one-line
 //! errors (naming the file, exit code ≠ 0, no output left behind) on malformed inputs.
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn hdma(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
-}
+use std::process::Output;
 
 fn data(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -16,7 +9,7 @@ fn data(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-use crate::common;
+use crate::common::{self, hdma};
 
 fn vol_bytes(x: usize, y: usize, z: usize, version: u32, body: &[u8]) -> Vec<u8> {
     common::vol_file([x, y, z], 1, version, body)
@@ -283,7 +276,7 @@ fn verify_catches_a_tampered_tree() {
 
 #[test]
 fn render_draws_a_level_as_png() {
-    if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() {
+    if crate::common::may_skip_gpu() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -1,13 +1,13 @@
 //! Exports: the spheretree toolkit's `.sph` (write → read, padding, branch regrouping, G1/G2
 //! in the written file), flat JSON, URDF, OBJ, and their wiring into `hdma build`.
+use crate::common::hdma;
 use hdma::backend::CpuBackend;
-use hdma::cpu::edt::Border;
 use hdma::export::sph::{self, read_sph, to_sph, write_sph, SphOptions, SphTree};
 use hdma::export::{self, flat, obj, urdf, Format, World};
+use hdma::medial::Border;
 use hdma::tree::{build, Algorithm, BuildOptions, Level, Sphere, SphereTree};
 use hdma::volume::Grid;
 use std::path::Path;
-use std::process::Command;
 
 fn tree_of(spec: &str, algorithm: Algorithm) -> (Grid, SphereTree) {
     let grid = hdma::shapes::parse_shape(spec).unwrap();
@@ -401,13 +401,6 @@ fn format_paths() {
     assert_eq!(Format::Urdf.path_for(b), Path::new("out/tree.urdf"));
     assert_eq!(Format::Obj.path_for(Path::new("x")), Path::new("x.obj"));
     assert!("stl".parse::<Format>().is_err());
-}
-
-fn hdma(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
 }
 
 #[test]

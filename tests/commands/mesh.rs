@@ -1,6 +1,7 @@
 //! Mesh input: readers (obj, stl ASCII/binary, off, ply ASCII/binary), solid voxelization
 //! (parity / winding, the 3-axis vote of open meshes, conservative), and the whole path mesh →
 //! grid → tree → exports in the mesh's own units.
+use crate::common::hdma;
 use hdma::backend::CpuBackend;
 use hdma::export::{self, World};
 use hdma::mesh::{self, read_mesh, voxelize, Mesh, VoxelizeOptions, Voxelized};
@@ -8,7 +9,6 @@ use hdma::tree::{build, BuildOptions};
 use hdma::volume::Grid;
 use std::f64::consts::PI;
 use std::path::Path;
-use std::process::Command;
 
 /// A closed tube of radius `r` around the closed curve `c(t)`, t ∈ [0, 1), outward faces.
 fn tube(c: impl Fn(f64) -> [f64; 3], r: f64, n: usize, m: usize) -> Mesh {
@@ -681,13 +681,6 @@ fn malformed_meshes_are_one_line_errors() {
         &mut |_| {},
     );
     assert!(r.is_err());
-}
-
-fn hdma(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
 }
 
 #[test]

@@ -6,19 +6,13 @@
 //! tests/data/meshes; with the consumer venv (target/ci-venv) also the Laikago chassis, the
 //! Kiva shelf (thin-walled), the teddy (15 convex parts), the PR2 finger and a KUKA link.
 //! Prints the excess volume bounding costs at equal sphere budgets.
+use crate::common::hdma;
 use hdma::export::read_world;
 use hdma::mesh::{bound::to_voxel_space, read_mesh, Mesh};
 use hdma::tree::SphereTree;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn hdma(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
-}
 
 fn meshes() -> Vec<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -6,6 +6,7 @@
 //! samples, and `verify`'s proof on every level of every link tree), the budgets and padding,
 //! bad inputs; and, when the consumer venv exists (target/ci-venv, made by .ci/run), PyBullet,
 //! yourdfpy, PyYAML and MuJoCo load the outputs (the arm, and PyBullet's Panda).
+use crate::common::hdma;
 use hdma::export::{read_world, World};
 use hdma::mesh::bound::to_voxel_space;
 use hdma::robot::{load_links, LinkMesh};
@@ -15,13 +16,6 @@ use std::process::Command;
 
 fn arm() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/robots/arm_description/urdf/arm.urdf")
-}
-
-fn hdma(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
 }
 
 fn robot(urdf: &Path, out: &Path, extra: &[&str]) -> std::process::Output {

@@ -4,16 +4,9 @@
 //! `--origin` shifts a mesh; `--robot-name`/`--link-name` and an `<inertial>`; OBJ polyhedra
 //! that contain their spheres (`--obj-detail`) at a size a viewer opens; batches of meshes and
 //! robots with the build options.
+use crate::common::hdma;
 use hdma::export::sph::read_sph;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn hdma(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hdma"))
-        .args(args)
-        .output()
-        .expect("run hdma")
-}
 
 fn data(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

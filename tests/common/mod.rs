@@ -46,8 +46,9 @@ pub fn gpu_context() -> Option<Arc<GpuContext>> {
     }
 }
 
-/// A GPU backend on [`gpu_context`].
-pub fn gpu() -> Option<GpuBackend> {
+/// A GPU backend on [`gpu_context`], or `None` when the GPU tests are skipped (the name says
+/// what a caller does with it: `let Some(mut g) = gpu_or_skip() else { return };`).
+pub fn gpu_or_skip() -> Option<GpuBackend> {
     Some(GpuBackend::with_context(gpu_context()?).expect("GPU backend"))
 }
 
@@ -61,4 +62,13 @@ pub fn vol_file(dims: [usize; 3], voxel_bytes: usize, version: u32, body: &[u8])
     .into_bytes();
     v.extend_from_slice(body);
     v
+}
+pub mod brute;
+
+/// Runs the `hdma` binary of this build with `args` and returns what it did.
+pub fn hdma(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_hdma"))
+        .args(args)
+        .output()
+        .expect("run hdma")
 }

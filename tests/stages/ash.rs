@@ -19,7 +19,7 @@ struct App {
 }
 
 fn skip_or_panic(msg: String) -> Option<App> {
-    if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() {
+    if crate::common::may_skip_gpu() {
         eprintln!("skipped: {msg}");
         None
     } else {

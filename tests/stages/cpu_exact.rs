@@ -10,12 +10,18 @@ use std::collections::BTreeSet;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use hdma::cpu::edt::{edt, edt_brute, Border};
-use hdma::cpu::envelope::{Scale, INF, NONE};
+use crate::common::brute::{edt_brute, power_labels_brute, reverse_edt_brute};
+use hdma::cpu::edt::edt;
+
+use hdma::cpu::envelope::{INF, NONE};
 use hdma::cpu::or_reduce::{or_reduce, reduced_dims};
-use hdma::cpu::power::{power_labels, power_labels_brute};
-use hdma::cpu::rdma::{rdma, Ball};
-use hdma::cpu::reverse::{hamming, reverse_edt, reverse_edt_brute, reverse_values, Site};
+use hdma::cpu::power::power_labels;
+use hdma::cpu::rdma::rdma;
+use hdma::cpu::reverse::{hamming, reverse_edt, reverse_values};
+use hdma::medial::Ball;
+use hdma::medial::Border;
+use hdma::medial::Scale;
+use hdma::medial::Site;
 use hdma::volume::{coords, dims3, Grid};
 use hdma::Error;
 use rand::rngs::StdRng;

@@ -1,10 +1,11 @@
 //! `build` on every DGtal sample volume gives trees that `verify` accepts, for both
 //! algorithms and factors 2 and 3; and the Sphere-DAG equals its definition.
+use crate::common::brute::power_labels_brute;
 use hdma::backend::CpuBackend;
-use hdma::cpu::edt::{edt, Border};
+use hdma::cpu::edt::edt;
 use hdma::cpu::or_reduce::or_reduce;
-use hdma::cpu::power::power_labels_brute;
 use hdma::io::{read_grid, ReadOptions};
+use hdma::medial::Border;
 use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::verify::verify;
 use std::collections::BTreeSet;

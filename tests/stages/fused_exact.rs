@@ -1,7 +1,8 @@
 //! The fused stages of the CPU twin (hamming counts from the envelope regions, RDMA marked in
 //! the last labeling pass) against the unfused reference path, on random cases.
-use hdma::cpu::envelope::Scale;
-use hdma::cpu::reverse::{hamming, hamming_counts, reverse_values, Site};
+use hdma::cpu::reverse::{hamming, hamming_counts, reverse_values};
+use hdma::medial::Scale;
+use hdma::medial::Site;
 use hdma::volume::dims3;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -65,9 +66,10 @@ fn hamming_counts_equal_values_then_count() {
 
 #[test]
 fn rdma_marked_in_the_last_pass_equals_rdma() {
-    use hdma::cpu::edt::{edt, Border};
+    use hdma::cpu::edt::edt;
     use hdma::cpu::power::{power_labels, power_labels_rdma};
     use hdma::cpu::rdma::rdma;
+    use hdma::medial::Border;
     let mut rng = StdRng::seed_from_u64(0x7d3a);
     for case in 0..300 {
         let d = rng.gen_range(1..=3);

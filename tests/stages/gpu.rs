@@ -3,10 +3,10 @@
 //! `HDMA_SKIP_GPU_TESTS=1`. Random cases use a fresh seed per test, printed on failure;
 //! `HDMA_SEED=n` replays one.
 use hdma::backend::{Backend, CpuBackend};
-use hdma::cpu::edt::Border;
-use hdma::cpu::envelope::Scale;
-use hdma::cpu::reverse::Site;
 use hdma::gpu::{AdapterOptions, GpuBackend, GpuContext};
+use hdma::medial::Border;
+use hdma::medial::Scale;
+use hdma::medial::Site;
 use hdma::volume::Grid;
 use hdma::Error;
 use rand::rngs::StdRng;
@@ -17,7 +17,7 @@ use std::sync::Arc;
 // ---- harness -----------------------------------------------------------------------------
 
 use crate::common;
-use common::{gpu, gpu_context as context};
+use common::{gpu_context as context, gpu_or_skip};
 
 /// A fresh seed (or `HDMA_SEED`), printed so that a failure can be replayed.
 fn rng(test: &str) -> (StdRng, u64) {
@@ -182,7 +182,7 @@ fn first_diff<T: PartialEq + std::fmt::Debug + Copy>(a: &[T], b: &[T]) -> Option
 
 #[test]
 fn describe_names_the_adapter() {
-    let Some(g) = gpu() else { return };
+    let Some(g) = gpu_or_skip() else { return };
     let d = g.describe();
     let lim = g.context().limits();
     eprintln!(
@@ -199,7 +199,7 @@ fn describe_names_the_adapter() {
 
 #[test]
 fn medial_axis_matches_cpu_both_borders() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("medial_axis_matches_cpu_both_borders");
     for g in cases(&mut rng) {
         for border in [Border::Background, Border::Ignore] {
@@ -215,7 +215,7 @@ fn medial_axis_matches_cpu_both_borders() {
 
 #[test]
 fn full_object_in_ignore_mode_is_no_background_on_both() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let g = Grid::from_fn(&[7, 13, 5], |_| true).unwrap();
     let f = gpu.upload(&g).unwrap();
     assert!(matches!(
@@ -238,7 +238,7 @@ fn full_object_in_ignore_mode_is_no_background_on_both() {
 #[test]
 fn chunked_buffers_match_cpu() {
     // Force tiny chunks so every per-voxel buffer spans several bindings.
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     gpu.set_chunk_elements(1024).expect("chunk");
     let (mut rng, seed) = rng("chunked_buffers_match_cpu");
     for dims in [vec![21, 17, 9], vec![70, 55], vec![9, 8, 31]] {
@@ -283,7 +283,7 @@ fn chunked_buffers_match_cpu() {
 
 #[test]
 fn or_reduce_matches_cpu() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("or_reduce_matches_cpu");
     let mut cpu = CpuBackend;
     for g in cases(&mut rng) {
@@ -313,7 +313,7 @@ fn random_sites(rng: &mut StdRng, n: usize, count: usize, wmax: i32) -> Vec<Site
 
 #[test]
 fn union_of_balls_matches_cpu_and_brute_force() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("union_of_balls_matches_cpu_and_brute_force");
     let mut cpu = CpuBackend;
     let mut all = vec![
@@ -337,7 +337,7 @@ fn union_of_balls_matches_cpu_and_brute_force() {
         let balls: Vec<(u32, i64)> = sites.iter().map(|s| (s.index, s.weight as i64)).collect();
         assert_eq!(
             ug,
-            hdma::cpu::reverse::reverse_edt_brute(&dims, &balls),
+            crate::common::brute::reverse_edt_brute(&dims, &balls),
             "{what}: brute"
         );
     }
@@ -354,7 +354,7 @@ fn union_of_balls_matches_cpu_and_brute_force() {
 
 #[test]
 fn hamming_with_resampling_matches_cpu() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("hamming_with_resampling_matches_cpu");
     let mut cpu = CpuBackend;
     for g in cases(&mut rng) {
@@ -478,7 +478,7 @@ fn no_adapter_is_a_clear_error() {
 
 #[test]
 fn too_large_grid_fails_before_allocating() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     gpu.set_chunk_elements(64).unwrap();
     let max = gpu.max_voxels();
     let side = ((max as f64).cbrt() as usize + 2).min(hdma::volume::MAX_AXIS);
@@ -520,7 +520,7 @@ fn compare_file(gpu: &mut GpuBackend, path: &Path) -> bool {
 
 #[test]
 fn dgtal_volumes_match_cpu() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let dir = data_dir().join("dgtal");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
@@ -541,7 +541,7 @@ fn dgtal_volumes_match_cpu() {
 
 #[test]
 fn volgallery_sample_matches_cpu() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let dir = data_dir().join("volgallery");
     for name in [
         "bunny-64.vol",
@@ -565,7 +565,7 @@ fn volgallery_sample_matches_cpu() {
 // ---- timings and large volumes (ignored: run with --ignored --nocapture) ----------------
 
 fn time_volume(path: &Path, compare: bool) {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     if let Some(n) = std::env::var("HDMA_CHUNK_ELEMENTS")
         .ok()
         .and_then(|s| s.parse().ok())

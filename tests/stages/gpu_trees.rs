@@ -1,15 +1,15 @@
 //! The GPU backend builds exactly the trees of the CPU twin: both algorithms, both border
 //! modes, factors 2 and 3, on the DGtal samples, some VolGallery volumes and random shapes.
 use hdma::backend::CpuBackend;
-use hdma::cpu::edt::Border;
 use hdma::gpu::GpuBackend;
 use hdma::io::{read_grid, ReadOptions};
+use hdma::medial::Border;
 use hdma::tree::{build, Algorithm, BuildOptions};
 use hdma::volume::Grid;
 use std::path::Path;
 
 use crate::common;
-use common::gpu;
+use common::gpu_or_skip;
 
 fn same_trees(
     gpu: &mut GpuBackend,
@@ -56,7 +56,7 @@ fn all_configs() -> Vec<(Algorithm, usize, Border)> {
 
 #[test]
 fn dgtal_samples() {
-    let Some(mut g) = gpu() else { return };
+    let Some(mut g) = gpu_or_skip() else { return };
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/dgtal");
     for name in [
         "Al.100.vol",
@@ -87,7 +87,7 @@ fn dgtal_samples() {
 
 #[test]
 fn volgallery_samples() {
-    let Some(mut g) = gpu() else { return };
+    let Some(mut g) = gpu_or_skip() else { return };
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/volgallery");
     for name in [
         "bunny-64.vol",
@@ -122,7 +122,7 @@ fn volgallery_samples() {
 
 #[test]
 fn random_and_odd_shapes() {
-    let Some(mut g) = gpu() else { return };
+    let Some(mut g) = gpu_or_skip() else { return };
     let seed = common::seed();
     use rand::{Rng, SeedableRng};
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);

@@ -13,7 +13,7 @@
 //!   each coarser level from grown balls clipped to that level's grid, so they are invariant
 //!   whenever no grown sphere reaches past the original grid, which is checked first.
 use hdma::backend::CpuBackend;
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::tree::{build, Algorithm, BuildOptions, SphereTree};
 use hdma::verify::verify;
 use hdma::volume::Grid;
@@ -21,7 +21,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 use crate::common;
-use common::{gpu, seed};
+use common::{gpu_or_skip, seed};
 
 /// One random shape of a random family, named for the failure message.
 fn random_shape(rng: &mut StdRng) -> (String, Grid) {
@@ -305,7 +305,7 @@ fn path_coverage_check_catches_broken_chains() {
 
 #[test]
 fn gpu_builds_the_cpu_tree() {
-    let Some(mut gpu) = gpu() else { return };
+    let Some(mut gpu) = gpu_or_skip() else { return };
     let seed = seed();
     for (name, g) in shapes(seed ^ 0x9e37_79b9, 16) {
         for opts in configs() {
@@ -335,7 +335,7 @@ fn builds_are_deterministic() {
         .num_threads(3)
         .build()
         .unwrap();
-    let mut gpu = gpu();
+    let mut gpu = gpu_or_skip();
     for (name, g) in shapes(seed ^ 0x5bd1_e995, 6) {
         for opts in configs() {
             let Ok(a) = cpu_tree(&g, &opts) else { continue };

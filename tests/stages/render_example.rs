@@ -10,7 +10,7 @@ use std::sync::Arc;
 fn ctx() -> Option<Arc<GpuContext>> {
     match GpuContext::new() {
         Ok(c) => Some(Arc::new(c)),
-        Err(_) if std::env::var_os("HDMA_SKIP_GPU_TESTS").is_some() => None,
+        Err(_) if crate::common::may_skip_gpu() => None,
         Err(e) => panic!("{e}"),
     }
 }

@@ -217,7 +217,7 @@ pub fn bench_one(
             // GpuContext::new compiles every kernel; compile them once more on the same device
             // to split the two costs.
             let t = Instant::now();
-            hdma::gpu_setup::compile_kernels_again(&ctx)?;
+            ctx.compile_kernels_again()?;
             let compile = t.elapsed().as_secs_f64();
             let mut b = GpuBackend::with_context(Arc::new(ctx))?;
             let setup = Setup {

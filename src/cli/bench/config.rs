@@ -1,7 +1,7 @@
 //! What a benchmark measures: its inputs, the build options, and the configuration a child
 //! process is given (as JSON).
 use crate::cli::backend::BackendKind;
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::tree::{Algorithm, BuildOptions};
 use hdma::volume::Grid;
 use hdma::{Error, Result};

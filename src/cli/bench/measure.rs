@@ -3,11 +3,11 @@
 //! by name prefix. Everything that depends on how stage times are reported lives here.
 use super::report::Samples;
 use hdma::backend::{Backend, CpuBackend, CpuLabels};
-use hdma::cpu::edt::Border;
-use hdma::cpu::envelope::Scale;
-use hdma::cpu::rdma::Ball;
-use hdma::cpu::reverse::Site;
 use hdma::gpu::GpuBackend;
+use hdma::medial::Ball;
+use hdma::medial::Border;
+use hdma::medial::Scale;
+use hdma::medial::Site;
 use hdma::tree::{build, BuildOptions, BuildStats, SphereTree};
 use hdma::volume::Grid;
 use hdma::Result;
@@ -255,21 +255,16 @@ impl<'a, B: Clocked> Backend for Instrumented<'a, B> {
 
 /// Hooks of a backend the generic measuring loop needs.
 pub trait Bench: Clocked {
-    fn set_profiling(&mut self, on: bool);
     fn read_back(&self) -> Option<u64>;
 }
 
 impl Bench for GpuBackend {
-    fn set_profiling(&mut self, on: bool) {
-        GpuBackend::set_profiling(self, on);
-    }
     fn read_back(&self) -> Option<u64> {
         Some(self.read_back_bytes())
     }
 }
 
 impl Bench for SplitCpu {
-    fn set_profiling(&mut self, _on: bool) {}
     fn read_back(&self) -> Option<u64> {
         None
     }

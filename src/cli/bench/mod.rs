@@ -45,7 +45,7 @@ use bandwidth::{bandwidth, DEFAULT_BANDWIDTH_MIB};
 use child::{bench_one, run_child};
 use clap::Args;
 use config::{Config, InputSpec};
-use hdma::cpu::edt::Border;
+use hdma::medial::Border;
 use hdma::Result;
 use machine::{machine, now_utc};
 use report::{Failure, InputInfo, InputReport, Report};

@@ -370,7 +370,6 @@ fn more_pieces(
     slots.into_iter().flatten().collect()
 }
 
-
 /// Children per parent for a level of `k` spheres: in proportion to each parent's own excess
 /// (to the power 0.75; at least one each, at most its number of leaf sets), largest remainders
 /// first.
