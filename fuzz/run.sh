@@ -5,7 +5,9 @@
 # RUSTC_BOOTSTRAP=1 (used when `cargo +nightly` is not installed: the sanitizer flags are
 # nightly-only, the runtime ships with stable). Crashes land in fuzz/artifacts/T/;
 # copy each into fuzz/corpus/T/, which tests/fuzz_corpus.rs replays in `cargo test`. The last stats line of every target
-# is printed at the end (execs, coverage, corpus size).
+# is printed at the end (execs, coverage, corpus size). The per-input timeout is 60 s: a mesh
+# input is voxelized, built (tight tree) and verified under the sanitizer, 3 s on a quiet
+# machine, and a loaded one ran past 10 s without a hang.
 set -euo pipefail
 cd "$(dirname "$0")"
 SECONDS_EACH=${1:-600}
@@ -25,7 +27,7 @@ run_one() {
   mkdir -p corpus-work/$t
   cp -n corpus/$t/* corpus-work/$t/ 2>/dev/null || true
   nice -n 10 $FUZZ_CMD run "$t" corpus-work/$t -- \
-    -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
+    -max_total_time="$SECONDS_EACH" -timeout=60 -rss_limit_mb=2048 -max_len=65536 \
     -print_final_stats=1 > "$LOGS/$t.log" 2>&1 || echo "$t: FAILED (see $LOGS/$t.log)"
 }
 export -f run_one

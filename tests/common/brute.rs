@@ -1,8 +1,8 @@
 //! Brute-force oracles: each stage computed from its definition, voxel against voxel, to
 //! check the CPU twins (which the GPU kernels are checked against) on small inputs.
 
-use hdma::medial::Border;
 use hdma::cpu::envelope::NONE;
+use hdma::medial::Border;
 use hdma::volume::Grid;
 
 /// Brute force squared EDT, for tests: O(n²).

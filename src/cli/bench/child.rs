@@ -2,11 +2,12 @@
 //! this executable (`hdma bench --child JSON`, see [`run_child`]) or in this process.
 use super::config::{ChildConfig, Config, InputSpec};
 use super::machine::{peak_rss_bytes, reset_peak_rss, rss_bytes};
-use super::measure::{direct_calls, instrumented_build, plain_build, Bench, SplitCpu};
+use super::measure::{direct_calls, instrumented_build, plain_build, Bench};
 use super::report::{
     BackendRun, ChildOutput, InputInfo, LevelSummary, Memory, Samples, Stat, STAGES,
 };
 use crate::cli::backend::BackendKind;
+use hdma::backend::CpuBackend;
 use hdma::gpu::{GpuBackend, GpuContext};
 use hdma::tree::{BuildStats, SphereTree};
 use hdma::volume::Grid;
@@ -206,7 +207,7 @@ pub fn bench_one(
                 pipeline_compilation_s: None,
                 note: None,
             };
-            let mut b = SplitCpu::default();
+            let mut b = CpuBackend;
             measure(&mut b, job(true, setup), &info, &grid, cfg, progress)?
         }
         BackendKind::Gpu => {

@@ -2,7 +2,7 @@
 //! phases inside it (GPU kernels through profiling, CPU twins one by one), grouped into stages
 //! by name prefix. Everything that depends on how stage times are reported lives here.
 use super::report::Samples;
-use hdma::backend::{Backend, CpuBackend, CpuLabels};
+use hdma::backend::{Backend, CpuBackend, StageTime};
 use hdma::gpu::GpuBackend;
 use hdma::medial::Ball;
 use hdma::medial::Border;
@@ -25,105 +25,28 @@ pub trait Clocked: Backend {
     fn take_phases(&mut self) -> Vec<Phase>;
 }
 
+/// The phases of a backend's stage timings (both backends report [`StageTime`]s).
+fn phases(timings: Vec<StageTime>) -> Vec<Phase> {
+    timings
+        .into_iter()
+        .map(|t| Phase {
+            name: t.stage.name().to_string(),
+            time: t.time,
+        })
+        .collect()
+}
+
 impl Clocked for GpuBackend {
     fn take_phases(&mut self) -> Vec<Phase> {
-        self.take_timings()
-            .into_iter()
-            .map(|t| Phase {
-                name: t.stage.to_string(),
-                time: t.time,
-            })
-            .collect()
+        phases(Backend::take_timings(self))
     }
 }
 
-/// The CPU backend with the medial axis split into its CPU twins (EDT; power labeling with
-/// the RDMA marked in the last pass), timed one by one.
-#[derive(Default)]
-pub struct SplitCpu {
-    cpu: CpuBackend,
-    phases: Vec<Phase>,
-}
-
-impl SplitCpu {
-    fn timed<T>(&mut self, name: &str, f: impl FnOnce() -> T) -> T {
-        let t = Instant::now();
-        let r = f();
-        self.phases.push(Phase {
-            name: name.to_string(),
-            time: t.elapsed(),
-        });
-        r
-    }
-}
-
-impl Clocked for SplitCpu {
+/// The CPU backend times its own twins (the EDT; power labeling with the RDMA marked in its
+/// last pass; …) when profiling is on.
+impl Clocked for CpuBackend {
     fn take_phases(&mut self) -> Vec<Phase> {
-        std::mem::take(&mut self.phases)
-    }
-}
-
-impl Backend for SplitCpu {
-    type Field = Grid;
-    type Labels = CpuLabels;
-    fn describe(&self) -> String {
-        self.cpu.describe()
-    }
-    fn memory_need(&self) -> hdma::limits::Need {
-        self.cpu.memory_need()
-    }
-    fn field_dims(&self, f: &Grid) -> Vec<usize> {
-        self.cpu.field_dims(f)
-    }
-    fn upload(&mut self, grid: &Grid) -> Result<Grid> {
-        self.cpu.upload(grid)
-    }
-    fn download(&mut self, f: &Grid) -> Result<Grid> {
-        self.cpu.download(f)
-    }
-    fn edt(&mut self, f: &Grid, border: Border) -> Result<Vec<i32>> {
-        self.cpu.edt(f, border)
-    }
-    fn medial_axis(&mut self, f: &Grid, border: Border) -> Result<(CpuLabels, Vec<Ball>)> {
-        // The same calls as CpuBackend::medial_axis: the EDT, then power labeling with the
-        // RDMA marked in its last pass (fused since the RDMA-fusion change).
-        let dt = self.timed("edt", || hdma::cpu::edt::edt(f, border))?;
-        let (val, lab, balls) = self.timed("power_rdma", || {
-            hdma::cpu::power::power_labels_rdma(f.dims3(), f.d(), &dt)
-        });
-        Ok((
-            CpuLabels {
-                dims: f.dims().to_vec(),
-                dt,
-                val,
-                lab,
-            },
-            balls,
-        ))
-    }
-    fn read_dt(&mut self, l: &CpuLabels) -> Result<Vec<i32>> {
-        self.cpu.read_dt(l)
-    }
-    fn read_labels(&mut self, l: &CpuLabels) -> Result<(Vec<i32>, Vec<u32>)> {
-        self.cpu.read_labels(l)
-    }
-    fn labels_at(&mut self, l: &CpuLabels, points: &[u32]) -> Result<Vec<u32>> {
-        self.cpu.labels_at(l, points)
-    }
-    fn or_reduce(&mut self, f: &Grid, factor: usize) -> Result<Grid> {
-        self.cpu.or_reduce(f, factor)
-    }
-    fn union_of_balls(&mut self, dims: &[usize], sites: &[Site]) -> Result<Grid> {
-        self.cpu.union_of_balls(dims, sites)
-    }
-    fn hamming(
-        &mut self,
-        object: &Grid,
-        site_dims: &[usize],
-        sc: Scale,
-        sites: &[Site],
-    ) -> Result<(u64, u64)> {
-        self.cpu.hamming(object, site_dims, sc, sites)
+        phases(Backend::take_timings(self))
     }
 }
 
@@ -264,7 +187,7 @@ impl Bench for GpuBackend {
     }
 }
 
-impl Bench for SplitCpu {
+impl Bench for CpuBackend {
     fn read_back(&self) -> Option<u64> {
         None
     }

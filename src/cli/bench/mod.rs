@@ -8,15 +8,15 @@
 //!
 //! 1. a plain `build` (the number users get; its peak host memory is recorded);
 //! 2. an instrumented build: the same build through a wrapper `Backend` that times every
-//!    backend call. On the GPU, profiling is switched on (`GpuBackend::set_profiling`), so
-//!    every kernel is submitted and waited for alone and its time attributed to its stage (the
+//!    backend call, with profiling switched on (`Backend::set_profiling`: both backends
+//!    report their stages as `backend::Stage`s). On the GPU every kernel is submitted and waited for alone and its time attributed to its stage (the
 //!    plain build overlaps stages and lets asynchronous work land in whichever later call
-//!    waits, so its `BuildStats` split is not a per-stage measure on the GPU). On the CPU,
-//!    the medial axis is split into its CPU twins (EDT; power labeling, which marks the RDMA
-//!    in its last pass as the GPU kernel does);
+//!    waits, so its `BuildStats` split is not a per-stage measure on the GPU). The CPU
+//!    backend times each twin it runs (the medial axis as the EDT, then power labeling,
+//!    which marks the RDMA in its last pass as the GPU kernel does);
 //! 3. direct calls on the finest level: `Backend::upload`, `Backend::edt` (device EDT and
 //!    the read-back of DT², the figure comparable with a host EDT library) and
-//!    `Backend::download` (a per-voxel read-back: one u32 per voxel on the GPU).
+//!    `Backend::download` (a per-voxel read-back: one bit per voxel on the GPU).
 //!
 //! Steps 2 and 3 run in the first `stage_runs` rounds only when [`config::Config::stage_runs`] is set
 //! (very large inputs on a software driver). Each number is reported as the median and the
