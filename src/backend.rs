@@ -246,9 +246,13 @@ impl CpuBackend {
 
 /// One analysed level on the CPU.
 pub struct CpuLabels {
+    /// Extents of the grid (x fastest).
     pub dims: Vec<usize>,
+    /// Squared Euclidean distance transform (DT²) of every voxel.
     pub dt: Vec<i32>,
+    /// Final power value of every voxel.
     pub val: Vec<i32>,
+    /// Power label of every voxel (index of its RDMA ball).
     pub lab: Vec<u32>,
 }
 

@@ -8,16 +8,28 @@ pub enum Error {
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
         #[source]
+        /// The underlying I/O error.
         source: std::io::Error,
     },
     /// A file's content is malformed.
     #[error("{}: {msg}", path.display())]
-    Format { path: PathBuf, msg: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
     /// Grid dimensions that cannot be represented.
     #[error("invalid dimensions {dims:?}: {msg}")]
-    Dims { dims: Vec<usize>, msg: String },
+    Dims {
+        /// The dimensions.
+        dims: Vec<usize>,
+        /// Why they are invalid.
+        msg: String,
+    },
     /// No voxel is above the threshold.
     #[error("empty object: no voxel is above the threshold")]
     EmptyObject,
@@ -46,42 +58,61 @@ pub enum Error {
         /// What failed (`validation`, `out of memory`, `compiling kernel ...`).
         what: String,
         #[source]
+        /// The captured wgpu error.
         source: wgpu::Error,
     },
     /// Waiting for the device failed.
     #[error("GPU: {what}: {source}")]
     Poll {
+        /// What was being waited for.
         what: String,
         #[source]
+        /// The poll error.
         source: wgpu::PollError,
     },
     /// Mapping a read-back buffer failed.
     #[error("GPU: {what}: {source}")]
     Map {
+        /// Which buffer was being mapped.
         what: String,
         #[source]
+        /// The mapping error.
         source: wgpu::BufferAsyncError,
     },
     /// Reading a mapped buffer failed.
     #[error("GPU: {what}: {source}")]
     MapRange {
+        /// Which buffer was being read.
         what: String,
         #[source]
+        /// The range error.
         source: wgpu::MapRangeError,
     },
     /// Requesting a device failed.
     #[error("GPU: {what}: {source}")]
     RequestDevice {
+        /// What the device was requested for.
         what: String,
         #[source]
+        /// The request error.
         source: wgpu::RequestDeviceError,
     },
     /// A broken invariant of hdma itself ("cannot happen"): a bug to report.
     #[error("internal error in {stage}: {what}")]
-    Internal { stage: &'static str, what: String },
+    Internal {
+        /// The stage it happened in.
+        stage: &'static str,
+        /// What went wrong.
+        what: String,
+    },
     /// A sphere-tree file is malformed.
     #[error("{}: {msg}", path.display())]
-    Tree { path: PathBuf, msg: String },
+    Tree {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
 }
 
 /// Result with the crate's error.

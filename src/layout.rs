@@ -29,7 +29,9 @@ pub struct Node {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Pod, Zeroable)]
 pub struct LevelRange {
+    /// Index of the level's first node.
     pub first: u32,
+    /// Number of nodes of the level.
     pub count: u32,
 }
 
@@ -131,7 +133,9 @@ pub struct TreeBuffers {
     pub nodes: wgpu::Buffer,
     /// `array<LevelRange>`.
     pub levels: wgpu::Buffer,
+    /// Number of nodes in `nodes`.
     pub node_count: u32,
+    /// Number of levels in `levels`.
     pub level_count: u32,
 }
 

@@ -1,5 +1,6 @@
 //! hdma: sphere-trees of voxel objects from a Hierarchical Discrete Medial Axis
 //! (Broutta, Coeurjolly, Sivignon), on the GPU through wgpu/Vulkan, with a bit-exact CPU twin.
+#![warn(missing_docs)]
 pub mod backend;
 pub mod batch;
 pub mod cpu;

@@ -23,7 +23,9 @@ pub struct Need {
 /// amount in a message ("is the limit …", "are available …").
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Budget {
+    /// The amount, in bytes.
     pub bytes: u64,
+    /// Where the figure comes from, phrased to follow the amount ("are available (MemAvailable)").
     pub source: String,
 }
 

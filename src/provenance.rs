@@ -45,8 +45,11 @@ pub struct InputId {
 /// The sidecar.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Identity {
+    /// Always [`FORMAT`].
     pub format: String,
+    /// Always [`VERSION`].
     pub version: u32,
+    /// The identity of the input.
     pub input: InputId,
     /// Every option that changes the outputs, by name, as text.
     pub options: BTreeMap<String, String>,

@@ -20,7 +20,9 @@ use std::path::Path;
 pub struct RenderOptions {
     /// Level of the tree (0 = root level).
     pub level: usize,
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
     /// Direction the camera looks along (need not be normalised; nonzero).
     pub view_dir: [f32; 3],
@@ -43,7 +45,9 @@ impl Default for RenderOptions {
 /// An RGBA8 image, rows top to bottom.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Image {
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
     /// `width * height * 4` bytes.
     pub rgba: Vec<u8>,

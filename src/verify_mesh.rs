@@ -35,6 +35,7 @@ pub struct MeshLevelReport {
 /// The mesh check of every level (root first).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeshReport {
+    /// The check of every level, root first.
     pub levels: Vec<MeshLevelReport>,
     /// The mesh's area, in voxels².
     pub area: f64,

@@ -152,9 +152,13 @@ pub fn index(d: [usize; 3], c: [usize; 3]) -> usize {
 /// Voxel values as stored in a file.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Values {
+    /// 8-bit values.
     U8(Vec<u8>),
+    /// 16-bit values.
     U16(Vec<u16>),
+    /// 32-bit values.
     U32(Vec<u32>),
+    /// 64-bit values.
     U64(Vec<u64>),
 }
 

@@ -40,6 +40,7 @@ pub enum Source {
 /// One input of a batch and the name of its output.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Item {
+    /// Where the input comes from.
     pub source: Source,
     /// Output file name inside the output folder (unique within the batch).
     pub output: String,
@@ -58,9 +59,13 @@ impl Item {
 /// Options of a batch.
 #[derive(Clone, Debug)]
 pub struct BatchOptions {
+    /// Folder the outputs and the summary are written to.
     pub out_dir: PathBuf,
+    /// Options of each tree's build.
     pub build: BuildOptions,
+    /// Volumes: the object is `value > threshold`.
     pub threshold: u64,
+    /// How volume files are read (`.raw` header options).
     pub read: ReadOptions,
     /// Rebuild items whose output exists.
     pub force: bool,
@@ -86,6 +91,7 @@ pub struct BatchExtras {
     pub max_spheres: Option<usize>,
     /// sph: branch and levels of the complete tree (defaults 8 and 3).
     pub branch: Option<usize>,
+    /// sph: levels of the complete tree (see `branch`).
     pub sph_levels: Option<usize>,
     /// obj: icosahedron subdivisions.
     pub obj_detail: usize,
@@ -114,17 +120,23 @@ impl Default for BatchExtras {
 /// What happened to one item (one line of the summary file).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ItemReport {
+    /// The input as the user wrote it (see [`Item::label`]).
     pub input: String,
+    /// Output file name inside the output folder.
     pub output: String,
+    /// Built, skipped or failed.
     pub status: Status,
     #[serde(skip_serializing_if = "Option::is_none")]
+    /// Why it failed (failed items only).
     pub error: Option<String>,
     /// Why it was built: "new", or what differs from the identity record of its outputs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
+    /// Spheres of each level, root first.
     pub spheres_per_level: Vec<usize>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
+    /// Error of each level (extra voxels in percent of the object voxels), root first.
     pub error_percent_per_level: Vec<f64>,
     /// Seconds per stage: read, medial_axis, or_reduce, linking, extension, error, build, write.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
@@ -180,9 +192,19 @@ impl ItemReport {
 /// Progress events.
 pub enum Event<'a> {
     /// The batch starts with `total` items, `todo` of which need building.
-    Start { total: usize, todo: usize },
+    Start {
+        /// Items in the batch.
+        total: usize,
+        /// Items that need building.
+        todo: usize,
+    },
     /// One item finished.
     Done(&'a ItemReport),
     /// An item with outputs already there is built again, because `why`.
-    Rebuild { item: &'a Item, why: &'a str },
+    Rebuild {
+        /// The item.
+        item: &'a Item,
+        /// What differs from the identity record of its outputs.
+        why: &'a str,
+    },
 }

@@ -238,7 +238,9 @@ pub fn inside_interval(sc: Scale, a: i32, b: i32, s: i32, gs: i32) -> (i32, i32)
 /// One line of a separable pass over a 3-D (padded) grid: start offset and stride.
 #[derive(Clone, Copy, Debug)]
 pub struct Line {
+    /// Linear index of the line's first voxel.
     pub base: usize,
+    /// Distance between consecutive voxels of the line, in linear indices.
     pub stride: usize,
 }
 

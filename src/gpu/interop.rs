@@ -1,7 +1,7 @@
 //! Vulkan interop: run hdma on a Vulkan instance and device that the application created itself
 //! (with `ash`), and share hdma's buffers with the application's own Vulkan code.
 //!
-//! The hand-over, step by step (see `tests/ash.rs` for a complete program):
+//! The hand-over, step by step (see `tests/stages/ash.rs` for a complete program):
 //!
 //! 1. Create the `VkInstance` with at least the extensions of [`instance_extensions`] (only
 //!    the available ones are listed; wgpu-hal assumes every listed one is enabled) and an API

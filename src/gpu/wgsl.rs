@@ -1,6 +1,6 @@
 //! Rust structs shared with the WGSL kernels, each declared once: [`wgsl_struct!`] defines the
 //! `#[repr(C)]` Rust struct and generates its WGSL twin (`WGSL`) and its member offsets
-//! (`FIELDS`, from `std::mem::offset_of!`), which `tests/shaders.rs` checks against naga's
+//! (`FIELDS`, from `std::mem::offset_of!`), which `tests/stages/shaders.rs` checks against naga's
 //! layout of every kernel. Also the generated prelude every kernel starts with ([`prelude`]):
 //! the workgroup size, the thread index, the uniform parameters and the RDMA-marks header.
 

@@ -76,23 +76,28 @@ impl Default for RobotOptions {
 /// One spherized link.
 #[derive(Clone, Debug)]
 pub struct LinkReport {
+    /// Name of the link.
     pub link: String,
     /// Spheres written for the link (the chosen level).
     pub spheres: usize,
     /// The chosen level (root first) and the tree's level count.
     pub level: usize,
+    /// Levels of the link's tree.
     pub levels: usize,
     /// Voxel size (metres) and grid.
     pub voxel_size: f64,
+    /// Extents of the link's voxel grid.
     pub dims: [usize; 3],
     /// Object voxels.
     pub object_voxels: usize,
+    /// Wall time spent on the link, in seconds.
     pub seconds: f64,
 }
 
 /// What [`spherize_robot`] did.
 #[derive(Clone, Debug)]
 pub struct RobotReport {
+    /// Name of the robot (the `<robot name>` attribute).
     pub robot: String,
     /// Spherized links, in URDF order.
     pub links: Vec<LinkReport>,
@@ -100,13 +105,16 @@ pub struct RobotReport {
     pub without_collision: Vec<String>,
     /// The files written.
     pub files: Vec<PathBuf>,
+    /// Wall time of the whole run, in seconds.
     pub seconds: f64,
 }
 
 /// A link's merged collision mesh in the link frame.
 #[derive(Clone, Debug)]
 pub struct LinkMesh {
+    /// Name of the link.
     pub link: String,
+    /// Its collision geometries merged into one mesh (link frame).
     pub mesh: Mesh,
 }
 

@@ -5,32 +5,59 @@ use std::ops::Range;
 /// `<origin xyz rpy>`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Pose {
+    /// Translation (metres).
     pub xyz: [f64; 3],
+    /// Roll, pitch, yaw (radians).
     pub rpy: [f64; 3],
 }
 
 /// A collision geometry.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Geometry {
+    /// `<box size>`: edge lengths along x, y, z.
     Box([f64; 3]),
-    Cylinder { radius: f64, length: f64 },
+    /// `<cylinder>` along z.
+    Cylinder {
+        /// Radius.
+        radius: f64,
+        /// Length along z.
+        length: f64,
+    },
+    /// `<sphere radius>`.
     Sphere(f64),
-    Capsule { radius: f64, length: f64 },
-    Mesh { filename: String, scale: [f64; 3] },
+    /// `<capsule>` along z: a cylinder between two hemispheres.
+    Capsule {
+        /// Radius of the cylinder and the hemispheres.
+        radius: f64,
+        /// Length of the cylinder (the hemispheres' centres are this far apart).
+        length: f64,
+    },
+    /// `<mesh>`.
+    Mesh {
+        /// The `filename` attribute as written.
+        filename: String,
+        /// Scale along x, y, z (default 1).
+        scale: [f64; 3],
+    },
 }
 
 /// One `<collision>` element.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Collision {
+    /// Byte range of the element in the URDF text.
     pub range: Range<usize>,
+    /// `<origin>` of the geometry in the link frame.
     pub origin: Pose,
+    /// The geometry.
     pub geometry: Geometry,
 }
 
 /// `<inertial>`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Inertial {
+    /// `<origin>` of the centre of mass in the link frame.
     pub origin: Pose,
+    /// `<mass value>` (0 when absent).
     pub mass: f64,
     /// ixx, iyy, izz, ixy, ixz, iyz.
     pub inertia: [f64; 6],
@@ -39,31 +66,45 @@ pub struct Inertial {
 /// One `<link>`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Link {
+    /// The link's name.
     pub name: String,
+    /// Its `<collision>` elements, in order.
     pub collisions: Vec<Collision>,
+    /// Its `<inertial>`, if any.
     pub inertial: Option<Inertial>,
 }
 
 /// One `<joint>`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Joint {
+    /// The joint's name (empty when absent).
     pub name: String,
+    /// The `type` attribute (`fixed` when absent).
     pub kind: String,
+    /// Name of the parent link.
     pub parent: String,
+    /// Name of the child link.
     pub child: String,
+    /// `<origin>` of the joint in the parent link's frame.
     pub origin: Pose,
+    /// `<axis xyz>` (default x).
     pub axis: [f64; 3],
+    /// `<limit lower upper>`, when either is given (a missing one is 0).
     pub limit: Option<(f64, f64)>,
 }
 
 /// A parsed URDF, with its text.
 #[derive(Clone, Debug)]
 pub struct Urdf {
+    /// The `<robot name>` attribute (`robot` when absent).
     pub name: String,
+    /// Every `<link>`, in order.
     pub links: Vec<Link>,
+    /// Every `<joint>`, in order.
     pub joints: Vec<Joint>,
     /// Every `<visual>` mesh: the byte range of its `filename` value and the value.
     pub visual_meshes: Vec<(Range<usize>, String)>,
+    /// The URDF text the byte ranges refer to.
     pub text: String,
 }
 

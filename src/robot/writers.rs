@@ -7,7 +7,9 @@ use crate::export::WorldSphere;
 /// The spheres of one link, in the link frame (metres), padding included.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinkSpheres {
+    /// Name of the link.
     pub link: String,
+    /// Its spheres.
     pub spheres: Vec<WorldSphere>,
 }
 

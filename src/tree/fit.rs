@@ -16,6 +16,7 @@ pub struct Unit {
     pub pts: Vec<[i32; 3]>,
     /// Voxel count and coordinate sums of the set (for centroids).
     pub count: u64,
+    /// Sums of the voxel coordinates over the set.
     pub sum: [i64; 3],
 }
 

@@ -170,12 +170,19 @@ pub struct SphereTree {
 /// Where the time of a build went.
 #[derive(Clone, Debug, Default)]
 pub struct BuildStats {
+    /// Fitting spheres to leaf sets (and cutting to a sphere budget).
     pub fitting: Duration,
+    /// Distance transform, power labels and RDMA of every level.
     pub medial_axis: Duration,
+    /// OR reductions to the coarser levels.
     pub or_reduce: Duration,
+    /// Linking each level's spheres to their parents.
     pub linking: Duration,
+    /// Extending parents to contain their children.
     pub extension: Duration,
+    /// Measuring the error of every level.
     pub error: Duration,
+    /// The whole build.
     pub total: Duration,
 }
 

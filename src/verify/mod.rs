@@ -34,6 +34,7 @@ pub const MAX_LEVELS: usize = 128;
 /// The checks of one level.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LevelReport {
+    /// Spheres of the level.
     pub spheres: usize,
     /// Object voxels whose centre no sphere of the level contains (G1 needs 0).
     pub uncovered: u64,
@@ -52,6 +53,7 @@ pub struct LevelReport {
 /// The outcome of `verify`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Report {
+    /// The checks of every level, root first.
     pub levels: Vec<LevelReport>,
     /// Structural problems (bad parent indices, dimension mismatch, ...).
     pub problems: Vec<String>,

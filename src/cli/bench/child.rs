@@ -83,6 +83,7 @@ fn measure<B: Bench>(
     let mut build_peak: Option<u64> = None;
     let mut can_reset = true;
     let mut read_back_bytes = None;
+    let mut device_peak: Option<u64> = None;
     let mut levels = Vec::new();
     let mut same = true;
     let n = grid.len();
@@ -90,9 +91,13 @@ fn measure<B: Bench>(
         // 1. Plain build.
         can_reset = can_reset && reset_peak_rss();
         let rb0 = b.read_back();
+        b.reset_device_peak();
         let t = Instant::now();
         let (tree, st) = plain_build(b, plain_cpu, grid, &opts)?;
         let total = t.elapsed();
+        if let Some(p) = b.device_peak() {
+            device_peak = Some(device_peak.map_or(p, |q| q.max(p)));
+        }
         if can_reset {
             let p = peak_rss_bytes();
             build_peak = Some(build_peak.map_or(p, |q| q.max(p)));
@@ -157,7 +162,8 @@ fn measure<B: Bench>(
         instrumented_build: Stat::of(&instrumented),
         kernels: kernels.stats(&[]),
         read_back_bytes_per_build: read_back_bytes,
-        read_back_field_bytes: (n * 4) as u64,
+        read_back_field_bytes: (n.div_ceil(32) * 4) as u64,
+        device_bytes_per_voxel: device_peak.map(|p| p as f64 / n.max(1) as f64),
         memory: Memory {
             baseline_bytes: baseline,
             build_peak_bytes: build_peak,

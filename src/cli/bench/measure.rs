@@ -178,12 +178,25 @@ impl<'a, B: Clocked> Backend for Instrumented<'a, B> {
 
 /// Hooks of a backend the generic measuring loop needs.
 pub trait Bench: Clocked {
+    /// Bytes read back from the device so far (GPU).
     fn read_back(&self) -> Option<u64>;
+    /// Starts a new device-memory peak (GPU).
+    fn reset_device_peak(&self) {}
+    /// The most device bytes held at once since [`Bench::reset_device_peak`] (GPU).
+    fn device_peak(&self) -> Option<u64> {
+        None
+    }
 }
 
 impl Bench for GpuBackend {
     fn read_back(&self) -> Option<u64> {
         Some(self.read_back_bytes())
+    }
+    fn reset_device_peak(&self) {
+        self.reset_peak();
+    }
+    fn device_peak(&self) -> Option<u64> {
+        Some(self.peak_device_bytes())
     }
 }
 

@@ -109,8 +109,11 @@ pub struct BackendRun {
     pub kernels: Vec<StageStat>,
     /// Bytes read back from the device during one plain build (GPU).
     pub read_back_bytes_per_build: Option<u64>,
-    /// Bytes of the `read_back` stage on the GPU (one u32 per voxel).
+    /// Bytes of the `read_back` stage on the GPU (one bit per voxel, in 32-bit words).
     pub read_back_field_bytes: u64,
+    /// Peak device memory of a plain build per finest voxel (GPU: the buffers the backend
+    /// holds at once, staging and uniforms aside).
+    pub device_bytes_per_voxel: Option<f64>,
     pub memory: Memory,
     /// The tree of the last plain build, level by level (root first).
     pub levels: Vec<LevelSummary>,
@@ -441,6 +444,16 @@ pub fn render(r: &Report) -> String {
                 .map(|x| {
                     x.read_back_bytes_per_build
                         .map(|b| format!("{:.2} MiB", b as f64 / (1u64 << 20) as f64))
+                        .unwrap_or_else(|| "-".into())
+                })
+                .collect(),
+        );
+        row(
+            "peak device memory (one build)",
+            res.iter()
+                .map(|x| {
+                    x.device_bytes_per_voxel
+                        .map(|b| format!("{b:.2} B/voxel"))
                         .unwrap_or_else(|| "-".into())
                 })
                 .collect(),

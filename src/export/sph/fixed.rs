@@ -1,6 +1,7 @@
 //! Complete `branch`-ary trees of a fixed depth, as the toolkit's own programs write them.
 use super::*;
 
+/// The branch of [`to_sph_fixed`] by default (the toolkit's own 8).
 pub const DEFAULT_BRANCH: usize = 8;
 /// The levels of [`to_sph_fixed`] by default (the toolkit's own depth 3).
 pub const DEFAULT_LEVELS: usize = 3;
