@@ -1,8 +1,8 @@
 //! The timing mechanism of `hdma bench`: wrappers that time every backend call and the
-//! phases inside it (GPU kernels through profiling, CPU twins one by one), grouped into stages
-//! by name prefix. Everything that depends on how stage times are reported lives here.
+//! phases inside it (each backend's own [`Stage`] timings: GPU kernels through profiling, CPU
+//! twins one by one), grouped into the report's stages by [`Stage`]. Everything that depends on how stage times are reported lives here.
 use super::report::Samples;
-use hdma::backend::{Backend, CpuBackend, StageTime};
+use hdma::backend::{Backend, CpuBackend, Stage, StageTime};
 use hdma::gpu::GpuBackend;
 use hdma::medial::Ball;
 use hdma::medial::Border;
@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 /// A phase inside one backend call: a GPU kernel (profiled) or a CPU twin.
 pub struct Phase {
-    name: String,
+    stage: Stage,
     time: Duration,
 }
 
@@ -30,7 +30,7 @@ fn phases(timings: Vec<StageTime>) -> Vec<Phase> {
     timings
         .into_iter()
         .map(|t| Phase {
-            name: t.stage.name().to_string(),
+            stage: t.stage,
             time: t.time,
         })
         .collect()
@@ -90,10 +90,9 @@ impl<'a, B: Clocked> Instrumented<'a, B> {
             .map(|e| e.host)
             .sum()
     }
-    /// Total of the phases of `method` calls whose name starts with `prefix` (every level, or
-    /// the first call only: the finest level).
-    /// `None` when no such phase ran.
-    fn phases(&self, method: &str, prefix: &str, first_only: bool) -> Option<Duration> {
+    /// Total of the phases of `method` calls that are one of `of` (every level, or the first
+    /// call only: the finest level). `None` when no such phase ran.
+    fn phases(&self, method: &str, of: &[Stage], first_only: bool) -> Option<Duration> {
         let mut it: Box<dyn Iterator<Item = &Event>> =
             Box::new(self.events.iter().filter(|e| e.method == method));
         if first_only {
@@ -101,18 +100,18 @@ impl<'a, B: Clocked> Instrumented<'a, B> {
         }
         let times: Vec<Duration> = it
             .flat_map(|e| e.phases.iter())
-            .filter(|p| p.name.starts_with(prefix))
+            .filter(|p| of.contains(&p.stage))
             .map(|p| p.time)
             .collect();
         (!times.is_empty()).then(|| times.into_iter().sum())
     }
-    /// Every phase name with its total, in order of first appearance.
-    fn phase_totals(&self) -> Vec<(String, Duration)> {
-        let mut out: Vec<(String, Duration)> = Vec::new();
+    /// Every stage with its total, in order of first appearance.
+    fn phase_totals(&self) -> Vec<(Stage, Duration)> {
+        let mut out: Vec<(Stage, Duration)> = Vec::new();
         for p in self.events.iter().flat_map(|e| e.phases.iter()) {
-            match out.iter_mut().find(|(n, _)| *n == p.name) {
+            match out.iter_mut().find(|(n, _)| *n == p.stage) {
                 Some((_, d)) => *d += p.time,
-                None => out.push((p.name.clone(), p.time)),
+                None => out.push((p.stage, p.time)),
             }
         }
         out
@@ -236,14 +235,17 @@ pub fn instrumented_build<B: Bench>(
     let r = build(&mut ib, grid, opts, &mut |_| {});
     let itotal = t.elapsed();
     let (itree, ist) = r?;
-    // Kernels (GPU) and twins (CPU) are grouped by name: edt_*, power_*, rdma_*.
-    for (key, prefix, first) in [
-        ("edt", "edt", false),
-        ("edt_finest", "edt", true),
-        ("power", "power", false),
-        ("rdma", "rdma", false),
+    // Kernels (GPU) and twins (CPU) grouped into the report's stages.
+    const EDT: &[Stage] = &[Stage::Edt, Stage::EdtFirst, Stage::EdtPass];
+    const POWER: &[Stage] = &[Stage::PowerRdma, Stage::PowerPass];
+    const RDMA: &[Stage] = &[Stage::RdmaCompact];
+    for (key, of, first) in [
+        ("edt", EDT, false),
+        ("edt_finest", EDT, true),
+        ("power", POWER, false),
+        ("rdma", RDMA, false),
     ] {
-        if let Some(d) = ib.phases("medial_axis", prefix, first) {
+        if let Some(d) = ib.phases("medial_axis", of, first) {
             stages.push(key, d);
         }
     }
@@ -253,8 +255,8 @@ pub fn instrumented_build<B: Bench>(
     stages.push("reconstruction", ib.host("union_of_balls"));
     stages.push("extension", ist.extension);
     stages.push("error", ist.error);
-    for (name, d) in ib.phase_totals() {
-        kernels.push(&name, d);
+    for (stage, d) in ib.phase_totals() {
+        kernels.push(stage.name(), d);
     }
     b.set_profiling(false);
     let _ = b.take_phases();
