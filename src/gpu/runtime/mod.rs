@@ -107,16 +107,25 @@ pub(crate) fn dispatch_once<A: KernelArgs>(
     let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
         label: Some(def.file),
     });
-    {
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(def.file),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pipe.pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(x, y, 1);
-    }
+    record_pass(&mut enc, def.file, &pipe.pipeline, &bg, (x, y));
     Ok(ctx.queue.submit([enc.finish()]))
+}
+
+/// Records one compute pass dispatching `pipeline` with `bg` over `groups` workgroups.
+fn record_pass(
+    enc: &mut wgpu::CommandEncoder,
+    label: &str,
+    pipeline: &wgpu::ComputePipeline,
+    bg: &wgpu::BindGroup,
+    (x, y): (u32, u32),
+) {
+    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: Some(label),
+        timestamp_writes: None,
+    });
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, bg, &[]);
+    pass.dispatch_workgroups(x, y, 1);
 }
 
 fn uniform_buffer(ctx: &GpuContext, bytes: &[u8]) -> wgpu::Buffer {
@@ -504,14 +513,8 @@ impl Runtime {
                 g
             }
         };
-        let (x, y) = workgroups(&ctx, threads)?;
-        let mut pass = rec.enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(def.file),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pipe.pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(x, y, 1);
+        let groups = workgroups(&ctx, threads)?;
+        record_pass(&mut rec.enc, def.file, &pipe.pipeline, &bg, groups);
         Ok(())
     }
 }
