@@ -261,10 +261,9 @@ impl Backend for CpuBackend {
     type Labels = CpuLabels;
 
     fn memory_need(&self) -> crate::limits::Need {
-        // BENCHMARKS.md: a CPU build adds 20–21 B/voxel at 256³–512³.
         crate::limits::Need {
             backend: "cpu",
-            host: 22,
+            host: CPU_BYTES_PER_VOXEL,
             device: 0,
         }
     }
@@ -375,3 +374,7 @@ impl Backend for CpuBackend {
         })
     }
 }
+
+/// Host bytes per finest voxel of a whole build on the CPU backend (BENCHMARKS.md: a CPU build
+/// adds 20–21 B/voxel at 256³–512³), rounded up.
+pub const CPU_BYTES_PER_VOXEL: u64 = 22;

@@ -2,8 +2,13 @@
 use std::path::PathBuf;
 
 /// Everything that can go wrong in the library. Messages are one line and name the file when
-/// there is one.
+/// there is one. New variants may come in a minor version: match with a `_` arm.
+///
+/// The GPU failures a renderer tells apart are their own variants: [`Error::OutOfMemory`],
+/// [`Error::DeviceLost`], [`Error::LimitsTooLow`], [`Error::Validation`]; each keeps the wgpu
+/// error it comes from as its [`std::error::Error::source`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
@@ -48,19 +53,60 @@ pub enum Error {
     /// No GPU adapter could be found.
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),
-    /// A GPU operation failed without a wgpu error to carry (device loss, a timeout, an
-    /// uncaptured error recorded by the device's handler).
+    /// A GPU operation failed without a wgpu error to carry (a timeout, an uncaptured error
+    /// recorded by the handler of a device hdma opened itself).
     #[error("GPU: {0}")]
     Gpu(String),
-    /// A wgpu error captured in an error scope (validation, out of memory, compilation).
-    #[error("GPU: {what}: {}", one_line(source))]
-    Wgpu {
-        /// What failed (`validation`, `out of memory`, `compiling kernel ...`).
+    /// The device ran out of memory (a wgpu out-of-memory error, captured in hdma's own error
+    /// scope around its own work).
+    #[error("GPU out of memory: {what}: {}", one_line(source))]
+    OutOfMemory {
+        /// What was being done.
         what: String,
         #[source]
         /// The captured wgpu error.
         source: wgpu::Error,
     },
+    /// A validation error of hdma's own GPU work, captured in its own error scope (never one
+    /// of the caller's: those stay with the caller's handler).
+    #[error("GPU validation error: {what}: {}", one_line(source))]
+    Validation {
+        /// What was being done.
+        what: String,
+        #[source]
+        /// The captured wgpu error.
+        source: wgpu::Error,
+    },
+    /// Any other captured wgpu error (an internal error of the driver or of wgpu, a shader
+    /// that does not compile).
+    #[error("GPU: {what}: {}", one_line(source))]
+    Wgpu {
+        /// What failed.
+        what: String,
+        #[source]
+        /// The captured wgpu error.
+        source: wgpu::Error,
+    },
+    /// The device was lost (destroyed, reset by the driver, removed).
+    #[error("GPU device lost: {reason}")]
+    DeviceLost {
+        /// What the driver or wgpu said.
+        reason: String,
+    },
+    /// The device's limits are below what the work needs: create the device with
+    /// [`crate::gpu::required_limits`] (or the adapter's own limits).
+    #[error("the device's limit {limit} is {have}, this needs {needed}")]
+    LimitsTooLow {
+        /// The field of [`wgpu::Limits`].
+        limit: &'static str,
+        /// The value the work needs.
+        needed: u64,
+        /// The device's value.
+        have: u64,
+    },
+    /// The build was cancelled through its [`crate::tree::CancelToken`].
+    #[error("cancelled")]
+    Cancelled,
     /// Waiting for the device failed.
     #[error("GPU: {what}: {source}")]
     Poll {
@@ -126,6 +172,28 @@ pub(crate) fn one_line(e: &dyn std::fmt::Display) -> String {
 }
 
 impl Error {
+    /// The crate's error for a wgpu error captured while doing `what`: out of memory, a lost
+    /// device, a validation error or any other.
+    pub fn from_wgpu(what: impl Into<String>, source: wgpu::Error) -> Self {
+        let what = what.into();
+        match &source {
+            wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory { what, source },
+            wgpu::Error::Validation { description, .. } => {
+                if description.contains("device is lost")
+                    || description.contains("Device is lost")
+                    || description.contains("Parent device is lost")
+                {
+                    Error::DeviceLost {
+                        reason: format!("{what}: {}", one_line(&source)),
+                    }
+                } else {
+                    Error::Validation { what, source }
+                }
+            }
+            _ => Error::Wgpu { what, source },
+        }
+    }
+
     /// Shorthand for an [`Error::Internal`].
     pub fn internal(stage: &'static str, what: impl Into<String>) -> Self {
         Error::Internal {

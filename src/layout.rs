@@ -3,6 +3,7 @@
 //! of level ranges. [`NODE_WGSL`] declares the same structs for WGSL; a test checks the two
 //! layouts against each other with naga's layouter.
 use crate::error::{Error, Result};
+use crate::export::World;
 use crate::gpu::device::GpuContext;
 use crate::tree::SphereTree;
 use bytemuck::{Pod, Zeroable};
@@ -69,9 +70,22 @@ fn conservative(center: &[f64], radius: f64) -> ([f32; 3], f32) {
     (c, r)
 }
 
-/// Flattens `tree` (root level first). Within a level, nodes are ordered by parent so that
-/// every node's children are contiguous.
+/// Flattens `tree` (root level first) in its voxel-index space. Within a level, nodes are
+/// ordered by parent so that every node's children are contiguous.
 pub fn flatten(tree: &SphereTree) -> Result<(Vec<Node>, Vec<LevelRange>)> {
+    flatten_in(tree, None)
+}
+
+/// [`flatten`], with centres and radii mapped to world space by `world` when given (each f32
+/// sphere still contains its f64 world sphere).
+pub fn flatten_in(
+    tree: &SphereTree,
+    world: Option<&World>,
+) -> Result<(Vec<Node>, Vec<LevelRange>)> {
+    if let Some(w) = world {
+        w.check()?;
+        w.check_span(&tree.dims)?;
+    }
     let mut nodes: Vec<Node> = Vec::new();
     let mut ranges = Vec::new();
     // position of each sphere of the previous level in `nodes`
@@ -99,7 +113,10 @@ pub fn flatten(tree: &SphereTree) -> Result<(Vec<Node>, Vec<LevelRange>)> {
         let mut pos = vec![0u32; level.spheres.len()];
         for &i in &order {
             let s = &level.spheres[i];
-            let (center, radius) = conservative(&s.center, s.radius);
+            let (center, radius) = match world {
+                None => conservative(&s.center, s.radius),
+                Some(w) => conservative(&w.point(&s.center), w.voxel_size * s.radius),
+            };
             pos[i] = nodes.len() as u32;
             let parent = parents[i];
             if parent != u32::MAX {
@@ -139,31 +156,122 @@ pub struct TreeBuffers {
     pub level_count: u32,
 }
 
-/// Uploads the flat layout of `tree` to the context's device (usage STORAGE | COPY_SRC |
-/// COPY_DST). Returns the host copy too.
-pub fn upload(
-    ctx: &GpuContext,
-    tree: &SphereTree,
-) -> Result<(TreeBuffers, Vec<Node>, Vec<LevelRange>)> {
-    let (nodes, ranges) = flatten(tree)?;
-    let dev = ctx.device();
-    let make = |label: &str, bytes: &[u8]| {
-        let buf = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: (bytes.len() as u64).max(4).next_multiple_of(4),
+/// How [`upload_to`] lays a tree out on a device.
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct UploadOptions {
+    /// Usages of both buffers. `STORAGE` to bind them in a shader, `VERTEX` to draw the node
+    /// buffer as per-instance data, `COPY_DST`/`COPY_SRC` to update or copy them.
+    pub usage: wgpu::BufferUsages,
+    /// Map centres and radii to world space (`origin + voxel_size · c`); voxel-index space
+    /// when `None`.
+    pub world: Option<World>,
+}
+
+impl Default for UploadOptions {
+    /// `STORAGE | COPY_SRC | COPY_DST`, voxel-index space.
+    fn default() -> Self {
+        UploadOptions {
             usage: wgpu::BufferUsages::STORAGE
                 | wgpu::BufferUsages::COPY_SRC
                 | wgpu::BufferUsages::COPY_DST,
+            world: None,
+        }
+    }
+}
+
+impl UploadOptions {
+    /// These options with `usage` in place of the default usages.
+    pub fn with_usage(mut self, usage: wgpu::BufferUsages) -> Self {
+        self.usage = usage;
+        self
+    }
+    /// These options with centres and radii in the world space of `world`.
+    pub fn with_world(mut self, world: World) -> Self {
+        self.world = Some(world);
+        self
+    }
+}
+
+/// A tree on a device and its host copy.
+pub struct Uploaded {
+    /// The two device buffers.
+    pub buffers: TreeBuffers,
+    /// The node array that `buffers.nodes` holds.
+    pub nodes: Vec<Node>,
+    /// The level ranges that `buffers.levels` holds.
+    pub levels: Vec<LevelRange>,
+}
+
+/// Uploads the flat layout of `tree` with nothing but a device and its queue (no
+/// [`GpuContext`], no kernel compiled, no callback installed): the data is written with
+/// `queue.write_buffer`, so it reaches the device with the queue's next submission. Buffer
+/// creation runs inside the caller thread's own error scopes, so a failure is returned here,
+/// never sent to the device's uncaptured-error handler.
+///
+/// ```
+/// # fn main() -> hdma::Result<()> {
+/// # let Some((device, queue)) = hdma::gpu::test_device() else { return Ok(()) };
+/// use hdma::layout::{upload_to, UploadOptions};
+/// let grid = hdma::shapes::shape("ball:12")?;
+/// let (tree, _) = hdma::tree::build(&mut hdma::backend::CpuBackend, &grid, &Default::default(), &mut |_| {})?;
+/// let opts = UploadOptions::default().with_usage(wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE);
+/// let up = upload_to(&device, &queue, &tree, &opts)?;
+/// assert_eq!(up.buffers.level_count as usize, tree.levels.len());
+/// # Ok(()) }
+/// ```
+pub fn upload_to(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    tree: &SphereTree,
+    opts: &UploadOptions,
+) -> Result<Uploaded> {
+    let (nodes, ranges) = flatten_in(tree, opts.world.as_ref())?;
+    let max = device.limits().max_buffer_size;
+    let bytes = std::mem::size_of_val(nodes.as_slice()) as u64;
+    if bytes > max {
+        return Err(Error::LimitsTooLow {
+            limit: "max_buffer_size",
+            needed: bytes,
+            have: max,
+        });
+    }
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let val = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let make = |label: &str, bytes: &[u8]| {
+        let buf = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).max(4).next_multiple_of(4),
+            usage: opts.usage | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        ctx.queue().write_buffer(&buf, 0, bytes);
+        queue.write_buffer(&buf, 0, bytes);
         buf
     };
-    let tb = TreeBuffers {
+    let buffers = TreeBuffers {
         nodes: make("hdma tree nodes", bytemuck::cast_slice(&nodes)),
         levels: make("hdma tree levels", bytemuck::cast_slice(&ranges)),
         node_count: nodes.len() as u32,
         level_count: ranges.len() as u32,
     };
-    Ok((tb, nodes, ranges))
+    let ve = pollster::block_on(val.pop());
+    let oe = pollster::block_on(oom.pop());
+    if let Some(e) = oe.or(ve) {
+        return Err(Error::from_wgpu("uploading a tree", e));
+    }
+    Ok(Uploaded {
+        buffers,
+        nodes,
+        levels: ranges,
+    })
+}
+
+/// Uploads the flat layout of `tree` to the context's device with the default
+/// [`UploadOptions`] (see [`upload_to`]). Returns the host copy too.
+pub fn upload(
+    ctx: &GpuContext,
+    tree: &SphereTree,
+) -> Result<(TreeBuffers, Vec<Node>, Vec<LevelRange>)> {
+    let up = upload_to(ctx.device(), ctx.queue(), tree, &UploadOptions::default())?;
+    Ok((up.buffers, up.nodes, up.levels))
 }

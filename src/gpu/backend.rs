@@ -84,6 +84,12 @@ impl GpuLabels {
     }
 }
 
+/// A medial axis recorded into a caller's encoder ([`GpuBackend::encode_medial_axis`]),
+/// waiting for its submission.
+pub struct PendingMedialAxis {
+    inner: crate::gpu::stages::power::Pending,
+}
+
 /// The [`Backend`] on a wgpu device (see the module docs for the size limits).
 pub struct GpuBackend {
     pub(crate) rt: Runtime,
@@ -178,6 +184,57 @@ impl GpuBackend {
     /// Starts a new [`GpuBackend::peak_device_bytes`] from the bytes held now.
     pub fn reset_peak(&self) {
         self.rt.reset_peak()
+    }
+
+    /// Records the GPU part of one level's medial axis (squared EDT, power labels, RDMA marks)
+    /// into the caller's `encoder`, after whatever it holds: nothing is submitted, so the work
+    /// rides with the caller's own submission (a renderer's frame). Submit the encoder, then
+    /// pass the submission index to [`GpuBackend::finish_medial_axis`] for the labels and
+    /// balls (the same as [`Backend::medial_axis`] gives).
+    ///
+    /// ```
+    /// # fn main() -> hdma::Result<()> {
+    /// use hdma::backend::Backend;
+    /// use hdma::medial::Border;
+    /// let Ok(mut gpu) = hdma::gpu::GpuBackend::new() else { return Ok(()) };
+    /// let grid = hdma::shapes::parse_shape("ball:16")?;
+    /// let field = gpu.upload(&grid)?;
+    /// let (device, queue) = (gpu.context().device().clone(), gpu.context().queue().clone());
+    /// let mut encoder = device.create_command_encoder(&Default::default());
+    /// // ... the caller's own passes ...
+    /// let pending = gpu.encode_medial_axis(&mut encoder, &field, Border::Background)?;
+    /// let submitted = queue.submit([encoder.finish()]);
+    /// let (_labels, balls) = gpu.finish_medial_axis(pending, submitted)?;
+    /// assert_eq!(balls, hdma::backend::CpuBackend.medial_axis(&grid, Border::Background)?.1);
+    /// # Ok(()) }
+    /// ```
+    pub fn encode_medial_axis(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        f: &GpuField,
+        border: Border,
+    ) -> Result<PendingMedialAxis> {
+        let dims = f.dims.clone();
+        self.rt
+            .scoped(|rt| {
+                rt.into_encoder(encoder, &dims, |rt, rec| {
+                    crate::gpu::stages::power::record(rt, rec, f, border)
+                })
+            })
+            .map(|inner| PendingMedialAxis { inner })
+    }
+
+    /// The labels and balls of a medial axis recorded by [`GpuBackend::encode_medial_axis`],
+    /// once the caller submitted it (`submitted` is what its `queue.submit` returned).
+    pub fn finish_medial_axis(
+        &mut self,
+        pending: PendingMedialAxis,
+        submitted: wgpu::SubmissionIndex,
+    ) -> Result<(GpuLabels, Vec<Ball>)> {
+        self.rt.scoped(|rt| {
+            crate::gpu::runtime::wait(&rt.ctx, Some(submitted), rt.timeout)?;
+            crate::gpu::stages::power::finish(rt, pending.inner)
+        })
     }
 
     /// Fails with [`Error::Dims`] when a grid of `n` voxels does not fit the device.

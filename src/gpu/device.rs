@@ -50,6 +50,11 @@ pub(crate) struct Faults {
 
 /// A wgpu device and queue with the hdma kernels compiled for it. Shared (through `Arc`) by
 /// every [`crate::gpu::GpuBackend`] built on it.
+///
+/// A context on a device of the caller's ([`GpuContext::from_device`]) borrows it: hdma
+/// installs no handler or callback on it and catches its own errors in error scopes of its
+/// own (per thread, around each of its calls), so the caller's uncaptured-error handler and
+/// device-lost callback keep seeing the caller's errors, and only those.
 pub struct GpuContext {
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
@@ -160,27 +165,59 @@ impl GpuContext {
         Self::build(device, queue, Some(info))
     }
 
-    /// Wraps a device the caller created. The device's limits decide the largest buffers (see
-    /// [`crate::gpu::GpuBackend`]); wgpu's defaults allow 128 MiB bindings. This installs a
-    /// device-lost callback and an uncaptured-error handler on the device.
+    /// Builds on a device the caller created (pass clones: `wgpu::Device` and `wgpu::Queue`
+    /// are handles). The device's limits decide the largest buffers (see
+    /// [`crate::gpu::GpuBackend`]); they must reach [`crate::gpu::required_limits`], or the
+    /// error is [`Error::LimitsTooLow`] naming the limit. Nothing is installed on the device:
+    /// hdma's errors are caught in its own error scopes and returned from its calls.
+    ///
+    /// ```
+    /// # fn main() -> hdma::Result<()> {
+    /// use hdma::gpu::{required_limits, GpuBackend, GpuContext};
+    /// let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+    /// let Ok(adapter) = pollster::block_on(instance.request_adapter(&Default::default())) else {
+    ///     return Ok(()); // no GPU here
+    /// };
+    /// let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+    ///     required_limits: required_limits(),
+    ///     ..Default::default()
+    /// })).expect("device");
+    /// let ctx = GpuContext::from_device(device.clone(), queue.clone())?;
+    /// let mut gpu = GpuBackend::with_context(std::sync::Arc::new(ctx))?;
+    /// let grid = hdma::shapes::parse_shape("ball:16")?;
+    /// let (tree, _) = hdma::tree::build(&mut gpu, &grid, &Default::default(), &mut |_| {})?;
+    /// assert!(tree.levels.len() > 1);
+    /// # Ok(()) }
+    /// ```
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Result<Self> {
-        Self::build(device, queue, None)
+        crate::gpu::limits::check(&device.limits())?;
+        let kernels = Kernels::new(&device)?;
+        Ok(GpuContext {
+            device,
+            queue,
+            info: None,
+            faults: Arc::new(Mutex::new(Faults::default())),
+            kernels,
+        })
     }
 
+    /// A context on a device this crate opened itself: it owns the device, so it records
+    /// device loss and uncaptured errors with a callback and a handler of its own.
     fn build(
         device: wgpu::Device,
         queue: wgpu::Queue,
         info: Option<wgpu::AdapterInfo>,
     ) -> Result<Self> {
+        crate::gpu::limits::check(&device.limits())?;
         let faults = Arc::new(Mutex::new(Faults::default()));
         let f = faults.clone();
         device.set_device_lost_callback(move |reason, msg| {
             if let Ok(mut g) = f.lock() {
                 let msg = msg.trim();
                 g.lost = Some(if msg.is_empty() {
-                    format!("device lost ({reason:?})")
+                    format!("{reason:?}")
                 } else {
-                    format!("device lost ({reason:?}): {msg}").replace('\n', " ")
+                    format!("{reason:?}: {msg}").replace('\n', " ")
                 });
             }
         });
@@ -266,7 +303,7 @@ impl GpuContext {
             .lock()
             .map_err(|_| Error::internal("device", "fault lock poisoned"))?;
         if let Some(l) = &g.lost {
-            return Err(Error::Gpu(l.clone()));
+            return Err(Error::DeviceLost { reason: l.clone() });
         }
         if let Some(u) = g.uncaptured.take() {
             return Err(Error::Gpu(u));

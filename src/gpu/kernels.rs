@@ -480,6 +480,7 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
     let def = k.def();
     let label = format!("{}.{} x{chunks}", def.file, def.entry);
     let src = kernel_source(def, chunks, shift);
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(&label),
@@ -531,11 +532,13 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
         compilation_options: wgpu::PipelineCompilationOptions::default(),
         cache: None,
     });
-    if let Some(source) = pollster::block_on(scope.pop()) {
-        return Err(Error::Wgpu {
-            what: format!("compiling kernel {label}"),
+    let ve = pollster::block_on(scope.pop());
+    let oe = pollster::block_on(oom.pop());
+    if let Some(source) = oe.or(ve) {
+        return Err(Error::from_wgpu(
+            format!("compiling kernel {label}"),
             source,
-        });
+        ));
     }
     Ok(Pipe { pipeline, layout })
 }

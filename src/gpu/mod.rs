@@ -13,11 +13,19 @@
 pub mod backend;
 pub mod device;
 pub mod interop;
+#[doc(hidden)]
 pub mod kernels;
+pub mod limits;
+#[doc(hidden)]
 pub mod runtime;
+#[doc(hidden)]
 pub mod stages;
+#[doc(hidden)]
 pub mod wgsl;
 
 pub use crate::backend::{Stage, StageTime};
-pub use backend::{DevBuf, GpuBackend, GpuField, GpuLabels};
+pub use backend::{DevBuf, GpuBackend, GpuField, GpuLabels, PendingMedialAxis};
 pub use device::{AdapterOptions, GpuContext};
+pub use limits::{
+    check_limits, estimate_memory, required_features, required_limits, MemoryEstimate,
+};

@@ -400,6 +400,23 @@ fn pid_namespace() -> String {
         .unwrap_or_else(|| "0".into())
 }
 
+/// 64 random bits: std's hasher keys come from the OS's random source once per process
+/// (then increase by one per `RandomState`), and each token also hashes a counter and the
+/// time, so no two calls of one process repeat and processes do not share a sequence.
+fn random_token() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u64(COUNT.fetch_add(1, Ordering::Relaxed));
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    h.write_u64(now);
+    h.write_u32(std::process::id());
+    h.finish()
+}
+
 /// A fresh temporary name for `name` in its folder: `.NAME.hdma-tmp.HOST.NS.PID.TOKEN`
 /// (what [`clean_stale_temps`] recognises; a folder of that name is removed whole).
 pub fn temp_name(name: &std::ffi::OsStr) -> std::ffi::OsString {
@@ -408,7 +425,7 @@ pub fn temp_name(name: &std::ffi::OsStr) -> std::ffi::OsString {
     t.push(name);
     t.push(format!(
         "{TEMP_MARK}{host}.{ns}.{pid}.{:016x}",
-        rand::random::<u64>()
+        random_token()
     ));
     t
 }
@@ -435,7 +452,7 @@ fn create_temp(path: &Path) -> Result<(PathBuf, File)> {
         tmp_name.push(name);
         tmp_name.push(format!(
             "{TEMP_MARK}{host}.{ns}.{pid}.{:016x}",
-            rand::random::<u64>()
+            random_token()
         ));
         let tmp = dir.join(tmp_name);
         match OpenOptions::new().write(true).create_new(true).open(&tmp) {

@@ -2,7 +2,9 @@
 //! the tree that fills `K`: some spheres of the finest such level replaced by their children.
 //! Every sphere of the cut keeps a parent whose chain holds its voxels (G2p holds).
 use super::objects::Objects;
+use super::progress::{Phase, Reporter};
 use super::{BuildOptions, Work};
+use crate::error::Result;
 use rayon::prelude::*;
 
 /// Cuts `levels` (finest first) to a budget of `k` spheres.
@@ -11,13 +13,13 @@ pub(super) fn cut(
     mut levels: Vec<Work>,
     k: usize,
     _opts: &BuildOptions,
-    progress: &mut dyn FnMut(&str),
-) -> Vec<Work> {
+    rep: &mut Reporter,
+) -> Result<Vec<Work>> {
     let Some(a) = levels.iter().position(|w| w.spheres.len() <= k) else {
-        return levels;
+        return Ok(levels);
     };
     if a == 0 {
-        return levels;
+        return Ok(levels);
     }
     let (fine, coarse) = (&levels[a - 1], &levels[a]);
     // Children of every coarse sphere, and what splitting it gains in own excess.
@@ -68,12 +70,13 @@ pub(super) fn cut(
             fballs.push(coarse.fballs[p]);
         }
     }
-    progress(&format!(
+    let msg = format!(
         "budget {k}: {} spheres below the level of {} ({} split)",
         spheres.len(),
         coarse.spheres.len(),
         split.iter().filter(|&&s| s).count()
-    ));
+    );
+    rep.say(Phase::Budget, 0, spheres.len(), 0.95, msg)?;
     let cut = Work {
         scale: fine.scale,
         dims: fine.dims.clone(),
@@ -84,5 +87,5 @@ pub(super) fn cut(
     };
     let mut out: Vec<Work> = levels.drain(a..).collect();
     out.insert(0, cut);
-    out
+    Ok(out)
 }

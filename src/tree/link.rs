@@ -8,8 +8,9 @@ pub(super) fn ball_of(balls: &[Ball], label: u32) -> Result<u32> {
         .binary_search_by_key(&label, |b| b.index)
         .map(|i| i as u32)
         .map_err(|_| {
-            Error::Gpu(format!(
-                "internal: label {label} of a coarse voxel is not a medial-axis site"
-            ))
+            Error::internal(
+                "linking",
+                format!("label {label} of a coarse voxel is not a medial-axis site"),
+            )
         })
 }

@@ -13,12 +13,14 @@
 //! `s·v .. s·v + s − 1` and has its centre at `s·v + (s − 1)/2` on each real axis.
 mod budget;
 mod divide;
-pub mod fit;
-pub mod lattice;
+pub(crate) mod fit;
+pub(crate) mod lattice;
 mod link;
-pub mod objects;
+pub(crate) mod objects;
 mod paper;
+mod progress;
 mod tight;
+pub use progress::{spawn_build, BuildHandle, CancelToken, Phase, Progress};
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
@@ -320,13 +322,55 @@ pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
     best
 }
 
-/// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level.
+/// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level (see
+/// [`build_with`] for structured progress and cancellation).
+///
+/// ```
+/// # fn main() -> hdma::Result<()> {
+/// use hdma::backend::CpuBackend;
+/// use hdma::tree::{build, Algorithm, BuildOptions};
+/// let grid = hdma::shapes::parse_shape("ball:24")?;
+/// let opts = BuildOptions { algorithm: Algorithm::Extended, ..Default::default() };
+/// let (tree, stats) = build(&mut CpuBackend, &grid, &opts, &mut |line| eprintln!("{line}"))?;
+/// assert_eq!(tree.levels[0].spheres.len(), 1); // the root
+/// assert_eq!(tree.levels.last().unwrap().error_percent, 0.0); // exact leaves
+/// # let _ = stats; Ok(()) }
+/// ```
 pub fn build<B: Backend>(
     backend: &mut B,
     grid: &Grid,
     opts: &BuildOptions,
     progress: &mut dyn FnMut(&str),
 ) -> Result<(SphereTree, BuildStats)> {
+    build_with(backend, grid, opts, &mut |p| progress(&p.message), None)
+}
+
+/// [`build`] with structured [`Progress`] (phase, level, spheres, fraction done) and a
+/// [`CancelToken`] checked between levels and steps.
+///
+/// ```
+/// # fn main() -> hdma::Result<()> {
+/// use hdma::tree::{build_with, CancelToken, Phase};
+/// let grid = hdma::shapes::parse_shape("ball:24")?;
+/// let cancel = CancelToken::new();
+/// let mut last = 0.0;
+/// let (tree, _) = build_with(&mut hdma::backend::CpuBackend, &grid, &Default::default(),
+///     &mut |p| { assert!(p.fraction >= last); last = p.fraction; }, Some(&cancel))?;
+/// assert_eq!(last, 1.0);
+/// cancel.cancel();
+/// let again = build_with(&mut hdma::backend::CpuBackend, &grid, &Default::default(), &mut |_| {}, Some(&cancel));
+/// assert!(matches!(again, Err(hdma::Error::Cancelled)));
+/// # let _ = (tree, Phase::Done); Ok(()) }
+/// ```
+pub fn build_with<B: Backend>(
+    backend: &mut B,
+    grid: &Grid,
+    opts: &BuildOptions,
+    progress: &mut dyn FnMut(&Progress),
+    cancel: Option<&CancelToken>,
+) -> Result<(SphereTree, BuildStats)> {
+    let mut rep = progress::Reporter::new(progress, cancel);
+    rep.check()?;
     let f = opts.factor;
     if f < 2 {
         return Err(Error::Invalid(format!(
@@ -367,9 +411,9 @@ pub fn build<B: Backend>(
     let objects = objects::Objects::from_grid(grid);
     let mut levels = match opts.algorithm {
         Algorithm::Tight => {
-            tight::levels(backend, grid, &finest, &objects, opts, &mut st, progress)?
+            tight::levels(backend, grid, &finest, &objects, opts, &mut st, &mut rep)?
         }
-        _ => paper::levels(backend, grid, &finest, opts, &mut st, progress)?,
+        _ => paper::levels(backend, grid, &finest, opts, &mut st, &mut rep)?,
     };
     if opts.branch < 2 {
         return Err(Error::Invalid(format!(
@@ -379,7 +423,7 @@ pub fn build<B: Backend>(
     }
     if let (Some(k), false) = (opts.max_spheres, opts.algorithm == Algorithm::Tight) {
         let t = Instant::now();
-        levels = budget::cut(&objects, levels, k, opts, progress);
+        levels = budget::cut(&objects, levels, k, opts, &mut rep)?;
         st.fitting += t.elapsed();
     }
     drop(finest);
@@ -419,6 +463,14 @@ pub fn build<B: Backend>(
     }
     st.error += t.elapsed();
     st.total = t0.elapsed();
+    let finest_spheres = out_levels.last().map_or(0, |l| l.spheres.len());
+    rep.say(
+        Phase::Done,
+        0,
+        finest_spheres,
+        1.0,
+        format!("done: {} levels", out_levels.len()),
+    )?;
     let tree = SphereTree {
         format: "hdma-sphere-tree".into(),
         version: 1,

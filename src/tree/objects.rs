@@ -66,11 +66,6 @@ impl Objects {
         self.xs.len()
     }
 
-    /// True when there is no object voxel.
-    pub fn is_empty(&self) -> bool {
-        self.xs.is_empty()
-    }
-
     /// Number of grid rows.
     pub fn rows(&self) -> usize {
         self.dims[1] * self.dims[2]

@@ -1,6 +1,7 @@
 //! The paper's trees: reversible (Section 3.2), extended (Algorithm 2) and the Sphere-DAG
 //! (Algorithm 1), level by level on the OR pyramid.
 use super::lattice::{from_real, FBall};
+use super::progress::{Phase, Reporter};
 use super::{
     block_ball_4r2, fixed, grid_coords, leaf_fball, leaf_sphere, world_center, Algorithm,
     BuildOptions, BuildStats, Sphere, Work,
@@ -29,10 +30,20 @@ pub(super) fn levels<B: Backend>(
     finest: &B::Field,
     opts: &BuildOptions,
     st: &mut BuildStats,
-    progress: &mut dyn FnMut(&str),
+    rep: &mut Reporter,
 ) -> Result<Vec<Work>> {
     let f = opts.factor;
     let d = grid.d();
+    // Levels at most: the grid halves (by f) until one voxel.
+    let max_dim = grid.dims().iter().copied().max().unwrap_or(1).max(1);
+    let mut expected = 1usize;
+    while f
+        .checked_pow(expected as u32 - 1)
+        .is_some_and(|p| p < max_dim)
+    {
+        expected += 1;
+    }
+    let frac = |k: usize| 0.9 * (k + 1) as f64 / (expected + 1) as f64;
 
     // Level N: the exact RDMA of the input.
     let t = Instant::now();
@@ -58,11 +69,12 @@ pub(super) fn levels<B: Backend>(
         fballs,
         exact: true,
     }];
-    progress(&format!(
+    let msg = format!(
         "level 0 (finest): {:?}, {} spheres",
         dims,
         levels[0].balls.len()
-    ));
+    );
+    rep.say(Phase::Leaves, 0, levels[0].balls.len(), frac(0), msg)?;
     // F_L of the current level; `None` at level N, whose field is `finest` (one upload).
     let mut field: Option<B::Field> = None;
 
@@ -81,10 +93,10 @@ pub(super) fn levels<B: Backend>(
         let t = Instant::now();
         let (next_labels, next_balls) = match backend.medial_axis(&next_field, opts.border) {
             Err(Error::NoBackground) => {
-                progress(&format!(
+                rep.note(format!(
                     "stopping at {:?}: the coarser level fills its grid, which has no finite distance in border mode 'ignore'",
                     next_dims
-                ));
+                ))?;
                 break;
             }
             r => r?,
@@ -112,9 +124,10 @@ pub(super) fn levels<B: Backend>(
             let t = next_balls
                 .binary_search_by_key(&l, |b| b.index)
                 .map_err(|_| {
-                    Error::Gpu(format!(
-                        "internal: label {l} of a coarse voxel is not a medial-axis site"
-                    ))
+                    Error::internal(
+                        "linking",
+                        format!("label {l} of a coarse voxel is not a medial-axis site"),
+                    )
                 })?;
             parent_of.push(t);
         }
@@ -238,13 +251,20 @@ pub(super) fn levels<B: Backend>(
             }
         };
         st.extension += t.elapsed();
-        progress(&format!(
+        let msg = format!(
             "level {} (scale {}): {:?}, {} spheres",
             levels.len(),
             next.scale,
             next.dims,
             next.spheres.len()
-        ));
+        );
+        rep.say(
+            Phase::Pyramid,
+            levels.len(),
+            next.spheres.len(),
+            frac(levels.len()),
+            msg,
+        )?;
         levels.push(next);
         labels = next_labels;
     }

@@ -5,6 +5,7 @@ use super::divide::divide;
 use super::fit::units;
 use super::lattice::{radius_of, Q};
 use super::objects::Objects;
+use super::progress::{Phase, Reporter};
 use super::{grid_coords, leaf_fball, leaf_sphere, link};
 use super::{BuildOptions, BuildStats, Sphere, Work};
 use crate::backend::Backend;
@@ -38,7 +39,7 @@ pub(super) fn levels<B: Backend>(
     objects: &Objects,
     opts: &BuildOptions,
     st: &mut BuildStats,
-    progress: &mut dyn FnMut(&str),
+    rep: &mut Reporter,
 ) -> Result<Vec<Work>> {
     let d = grid.d();
     let t = Instant::now();
@@ -66,17 +67,17 @@ pub(super) fn levels<B: Backend>(
         .zip(&balls)
         .map(|(g, b)| leaf_sphere(g, b.r2 as i64, d))
         .collect();
-    progress(&format!(
-        "leaves: {} spheres (the RDMA of {dims:?})",
-        leaves.len()
-    ));
+    let msg = format!("leaves: {} spheres (the RDMA of {dims:?})", leaves.len());
+    rep.say(Phase::Leaves, 0, leaves.len(), 0.2, msg)?;
 
     let t = Instant::now();
     let units = units(objects, &set, &leaf_balls);
     drop(set);
     let sizes = targets(units.len(), opts.branch, opts.max_spheres);
+    rep.check()?;
     let snaps = divide(objects, &units, &sizes);
     drop(units);
+    rep.check()?;
     st.fitting += t.elapsed();
     let mut levels: Vec<Work> = Vec::new();
     let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());
@@ -118,7 +119,10 @@ pub(super) fn levels<B: Backend>(
                 dag_parents: None,
             })
             .collect();
-        progress(&format!("level {j}: {} spheres (fitted)", s.balls.len()));
+        let from_finest = snaps.len() - 1 - j + keep_leaves as usize;
+        let frac = 0.5 + 0.4 * (snaps.len() - j) as f64 / snaps.len() as f64;
+        let msg = format!("level {j}: {} spheres (fitted)", s.balls.len());
+        rep.say(Phase::Fitting, from_finest, s.balls.len(), frac, msg)?;
         levels.push(Work {
             scale: 1,
             dims: dims.clone(),

@@ -67,7 +67,9 @@ pub mod brute;
 
 /// Runs the `hdma` binary of this build with `args` and returns what it did.
 pub fn hdma(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_hdma"))
+    // `option_env!`: the library's tests also build without the `cli` feature (no binary).
+    let exe = option_env!("CARGO_BIN_EXE_hdma").expect("the hdma binary (feature `cli`)");
+    std::process::Command::new(exe)
         .args(args)
         .output()
         .expect("run hdma")

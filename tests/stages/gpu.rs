@@ -442,8 +442,18 @@ fn lost_device_is_an_error_not_a_hang() {
     let g = Grid::from_fn(&[9, 10, 11], |c| c[0] > 2).unwrap();
     let f = gpu.upload(&g).unwrap();
     ctx.device().destroy();
+    // A borrowed device has no callback of hdma's: the loss shows in hdma's own scopes or
+    // read-back, as a lost device or a GPU error, never a hang.
     match gpu.medial_axis(&f, Border::Background) {
-        Err(Error::Gpu(m)) => eprintln!("after destroy: {m}"),
+        Err(
+            e @ (Error::DeviceLost { .. }
+            | Error::Gpu(_)
+            | Error::Validation { .. }
+            | Error::Map { .. }
+            | Error::Poll { .. }),
+        ) => {
+            eprintln!("after destroy: {e}")
+        }
         Err(e) => panic!("expected a GPU error, got {e}"),
         Ok(_) => panic!("expected a GPU error on a destroyed device"),
     }

@@ -4,6 +4,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod adoption;
 mod ash;
 mod cpu_exact;
 mod dgtal_trees;

@@ -326,11 +326,15 @@ impl Runtime {
         let size = (words.max(1) * 4) as u64;
         let lim = self.ctx.device.limits();
         if size > lim.max_storage_buffer_binding_size.min(lim.max_buffer_size) {
-            return Err(Error::Gpu(format!(
-                "{label}: a list of {size} bytes exceeds the device's largest storage binding \
-                 ({} bytes)",
-                lim.max_storage_buffer_binding_size
-            )));
+            return Err(Error::LimitsTooLow {
+                limit: if size > lim.max_buffer_size {
+                    "max_buffer_size"
+                } else {
+                    "max_storage_buffer_binding_size"
+                },
+                needed: size,
+                have: lim.max_storage_buffer_binding_size.min(lim.max_buffer_size),
+            });
         }
         let buf = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -409,6 +413,32 @@ impl Runtime {
             started: Instant::now(),
             dims: dims.to_vec(),
         }
+    }
+
+    /// Records into the caller's `enc` for the duration of `f` (profiling off: nothing is
+    /// submitted), then hands the encoder back with hdma's passes appended.
+    pub(crate) fn into_encoder<T>(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        dims: &[usize],
+        f: impl FnOnce(&mut Self, &mut Recorder) -> Result<T>,
+    ) -> Result<T> {
+        let placeholder = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("hdma placeholder"),
+            });
+        let mut rec = Recorder {
+            enc: std::mem::replace(enc, placeholder),
+            started: Instant::now(),
+            dims: dims.to_vec(),
+        };
+        let profiling = std::mem::replace(&mut self.profiling, false);
+        let r = f(self, &mut rec);
+        self.profiling = profiling;
+        *enc = rec.enc;
+        r
     }
 
     /// Submits what `rec` holds (without waiting).

@@ -79,7 +79,9 @@ pub(crate) fn read_words(
             break r;
         }
         if deadline.is_some_and(|d| Instant::now() > d) {
-            return Err(Error::Gpu("buffer map never completed".into()));
+            return Err(Error::Gpu(
+                "a read-back never completed (device hung or lost)".into(),
+            ));
         }
     };
     r.map_err(|source| Error::Map {
@@ -117,17 +119,11 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
         });
     }
     ctx.check_faults()?;
-    if let Some(source) = ve {
-        return Err(Error::Wgpu {
-            what: "validation".into(),
-            source,
-        });
-    }
     if let Some(source) = oe {
-        return Err(Error::Wgpu {
-            what: "out of memory".into(),
-            source,
-        });
+        return Err(Error::from_wgpu("hdma's GPU work", source));
+    }
+    if let Some(source) = ve {
+        return Err(Error::from_wgpu("hdma's GPU work", source));
     }
     r
 }

@@ -12,17 +12,54 @@ use crate::medial::Ball;
 use crate::medial::Border;
 use crate::volume::dims3;
 
+/// The medial axis of one level, recorded and not yet read back.
+pub(crate) struct Pending {
+    dims: Vec<usize>,
+    border: Border,
+    dt: crate::gpu::runtime::DevBuf,
+    val: crate::gpu::runtime::DevBuf,
+    lab: crate::gpu::runtime::DevBuf,
+    marks: rdma::Marks,
+}
+
 /// DT², power labels and the RDMA of `f`.
 pub(crate) fn medial_axis(
     rt: &mut Runtime,
     f: &GpuField,
     border: Border,
 ) -> Result<(GpuLabels, Vec<Ball>)> {
+    let mut rec = rt.recorder(&f.dims);
+    let p = record(rt, &mut rec, f, border)?;
+    rt.submit(rec);
+    finish(rt, p)
+}
+
+/// The labels and balls of a recorded medial axis, after its commands were submitted.
+pub(crate) fn finish(rt: &mut Runtime, p: Pending) -> Result<(GpuLabels, Vec<Ball>)> {
+    edt::check_background(rt, &p.dt, p.border)?;
+    let balls = p.marks.balls(rt, &p.dims, &p.dt)?;
+    Ok((
+        GpuLabels {
+            dims: p.dims,
+            dt: p.dt,
+            val: p.val,
+            lab: p.lab,
+        },
+        balls,
+    ))
+}
+
+/// Records DT², the power passes and the RDMA marks of `f` into `rec`.
+pub(crate) fn record(
+    rt: &mut Runtime,
+    rec: &mut crate::gpu::runtime::Recorder,
+    f: &GpuField,
+    border: Border,
+) -> Result<Pending> {
     let d = dims3(&f.dims);
     let n = f.voxels();
-    let mut rec = rt.recorder(&f.dims);
-    let (dt, spare) = edt::record(rt, &mut rec, f, border)?;
-    let marks = rdma::Marks::new(rt, &mut rec, n)?;
+    let (dt, spare) = edt::record(rt, rec, f, border)?;
+    let marks = rdma::Marks::new(rt, rec, n)?;
     // The EDT's spare buffer holds the first values.
     let d_axes = f.dims.len();
     let va = spare.unwrap_or_else(|| rt.alloc(n, "hdma val"));
@@ -50,8 +87,8 @@ pub(crate) fn medial_axis(
         lab_out: &la,
         rdma: rdma_of(0),
     };
-    rt.dispatch(&mut rec, &args, p, line_count(d, 0))?;
-    rt.stage(&mut rec, Stage::PowerPass)?;
+    rt.dispatch(rec, &args, p, line_count(d, 0))?;
+    rt.stage(rec, Stage::PowerPass)?;
     if d_axes > 1 {
         let (mut vb, mut lb) = (rt.alloc(n, "hdma val"), rt.alloc(n, "hdma lab"));
         for axis in 1..d_axes {
@@ -69,22 +106,18 @@ pub(crate) fn medial_axis(
                 lab_out: &lb,
                 rdma: rdma_of(axis),
             };
-            rt.dispatch(&mut rec, &args, p, line_count(d, axis))?;
-            rt.stage(&mut rec, Stage::PowerPass)?;
+            rt.dispatch(rec, &args, p, line_count(d, axis))?;
+            rt.stage(rec, Stage::PowerPass)?;
             std::mem::swap(&mut va, &mut vb);
             std::mem::swap(&mut la, &mut lb);
         }
     }
-    rt.submit(rec);
-    edt::check_background(rt, &dt, border)?;
-    let balls = marks.balls(rt, &f.dims, &dt)?;
-    Ok((
-        GpuLabels {
-            dims: f.dims.clone(),
-            dt,
-            val: va,
-            lab: la,
-        },
-        balls,
-    ))
+    Ok(Pending {
+        dims: f.dims.clone(),
+        border,
+        dt,
+        val: va,
+        lab: la,
+        marks,
+    })
 }

@@ -21,9 +21,11 @@ impl Marks {
         let max_words = (lim.max_storage_buffer_binding_size.min(lim.max_buffer_size) / 4) as usize;
         let nw = (n >> 5) + 1;
         if RDMA_HEADER_WORDS + nw > max_words {
-            return Err(Error::Gpu(format!(
-                "RDMA marks of {n} voxels exceed the device's largest storage binding"
-            )));
+            return Err(Error::LimitsTooLow {
+                limit: "max_storage_buffer_binding_size",
+                needed: 4 * (RDMA_HEADER_WORDS + nw) as u64,
+                have: 4 * max_words as u64,
+            });
         }
         let cap = (n / 32)
             .max(1024)
