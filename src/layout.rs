@@ -211,9 +211,10 @@ pub struct Uploaded {
 ///
 /// ```
 /// # fn main() -> hdma::Result<()> {
-/// # let Some((device, queue)) = hdma::gpu::test_device() else { return Ok(()) };
+/// # let Ok(ctx) = hdma::gpu::GpuContext::new() else { return Ok(()) };
+/// # let (device, queue) = (ctx.device().clone(), ctx.queue().clone());
 /// use hdma::layout::{upload_to, UploadOptions};
-/// let grid = hdma::shapes::shape("ball:12")?;
+/// let grid = hdma::shapes::parse_shape("ball:12")?;
 /// let (tree, _) = hdma::tree::build(&mut hdma::backend::CpuBackend, &grid, &Default::default(), &mut |_| {})?;
 /// let opts = UploadOptions::default().with_usage(wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE);
 /// let up = upload_to(&device, &queue, &tree, &opts)?;

@@ -217,7 +217,7 @@ impl GpuBackend {
         let dims = f.dims.clone();
         self.rt
             .scoped(|rt| {
-                rt.into_encoder(encoder, &dims, |rt, rec| {
+                rt.record_into(encoder, &dims, |rt, rec| {
                     crate::gpu::stages::power::record(rt, rec, f, border)
                 })
             })

@@ -1,4 +1,4 @@
-//! Rust structs shared with the WGSL kernels, each declared once: [`wgsl_struct!`] defines the
+//! Rust structs shared with the WGSL kernels, each declared once: `wgsl_struct!` defines the
 //! `#[repr(C)]` Rust struct and generates its WGSL twin (`WGSL`) and its member offsets
 //! (`FIELDS`, from `std::mem::offset_of!`), which `tests/stages/shaders.rs` checks against naga's
 //! layout of every kernel. Also the generated prelude every kernel starts with ([`prelude`]):

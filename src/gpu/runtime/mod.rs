@@ -1,6 +1,6 @@
 //! The lean GPU engine under [`crate::gpu::GpuBackend`] and the renderer: device buffers
 //! ([`DevBuf`], [`PlainBuf`]) with a count of the device bytes they hold and its peak, the one
-//! read-back ([`read_words`]), error scopes ([`scoped`]), and dispatch recording with a cache
+//! read-back (`read_words`), error scopes (`scoped`), and dispatch recording with a cache
 //! of uniform buffers and bind groups.
 //!
 //! # Device bytes
@@ -417,7 +417,7 @@ impl Runtime {
 
     /// Records into the caller's `enc` for the duration of `f` (profiling off: nothing is
     /// submitted), then hands the encoder back with hdma's passes appended.
-    pub(crate) fn into_encoder<T>(
+    pub(crate) fn record_into<T>(
         &mut self,
         enc: &mut wgpu::CommandEncoder,
         dims: &[usize],
