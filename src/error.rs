@@ -39,7 +39,7 @@ pub enum Error {
     #[error("empty object: no voxel is above the threshold")]
     EmptyObject,
     /// Border mode `ignore` on a grid without any background voxel.
-    #[error("the object fills the whole grid: border mode 'ignore' has no background voxel, so the distance transform is infinite (use --border background)")]
+    #[error("the object fills the whole grid: border mode 'ignore' has no background voxel, so the distance transform is infinite (use Border::Background)")]
     NoBackground,
     /// A parameter out of range.
     #[error("invalid argument: {0}")]

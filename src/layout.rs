@@ -117,6 +117,12 @@ pub fn flatten_in(
                 None => conservative(&s.center, s.radius),
                 Some(w) => conservative(&w.point(&s.center), w.voxel_size * s.radius),
             };
+            if !(center.iter().all(|v| v.is_finite()) && radius.is_finite()) {
+                return Err(Error::Invalid(format!(
+                    "level {li}: sphere {i} is not finite in f32 world units (centre {center:?}, \
+                     radius {radius}): use a smaller voxel size or origin"
+                )));
+            }
             pos[i] = nodes.len() as u32;
             let parent = parents[i];
             if parent != u32::MAX {
@@ -204,8 +210,9 @@ pub struct Uploaded {
 }
 
 /// Uploads the flat layout of `tree` with nothing but a device and its queue (no
-/// [`GpuContext`], no kernel compiled, no callback installed): the data is written with
-/// `queue.write_buffer`, so it reaches the device with the queue's next submission. Buffer
+/// [`GpuContext`], no kernel compiled, no callback installed): the buffers are written
+/// through a mapping at creation, so they hold the tree on return, with exactly the usages
+/// asked (any valid set: `VERTEX`, `STORAGE`, `MAP_WRITE | COPY_SRC`, …). Buffer
 /// creation runs inside the caller thread's own error scopes, so a failure is returned here,
 /// never sent to the device's uncaptured-error handler.
 ///
@@ -237,16 +244,23 @@ pub fn upload_to(
             have: max,
         });
     }
+    let int = device.push_error_scope(wgpu::ErrorFilter::Internal);
     let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
     let val = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    // Written through a mapping at creation: the data is there at once (no submission
+    // needed) and the usages are exactly the caller's (no COPY_DST added).
+    let _ = queue;
     let make = |label: &str, bytes: &[u8]| {
         let buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: (bytes.len() as u64).max(4).next_multiple_of(4),
-            usage: opts.usage | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+            usage: opts.usage,
+            mapped_at_creation: true,
         });
-        queue.write_buffer(&buf, 0, bytes);
+        if let Ok(mut view) = buf.get_mapped_range_mut(..) {
+            view.slice(..bytes.len()).copy_from_slice(bytes);
+        }
+        buf.unmap();
         buf
     };
     let buffers = TreeBuffers {
@@ -257,7 +271,8 @@ pub fn upload_to(
     };
     let ve = pollster::block_on(val.pop());
     let oe = pollster::block_on(oom.pop());
-    if let Some(e) = oe.or(ve) {
+    let ie = pollster::block_on(int.pop());
+    if let Some(e) = oe.or(ve).or(ie) {
         return Err(Error::from_wgpu("uploading a tree", e));
     }
     Ok(Uploaded {

@@ -40,10 +40,11 @@ pub mod batch;
 pub mod cpu;
 pub mod error;
 pub mod export;
+#[doc(hidden)]
+pub mod flags;
 pub mod gpu;
 pub mod io;
 pub mod layout;
-#[doc(hidden)]
 pub mod limits;
 pub mod medial;
 pub mod mesh;

@@ -158,7 +158,7 @@ fn report_built(item: &Item, tree: &SphereTree, st: &BuildStats, read_s: f64) ->
 
 fn report_failed(item: &Item, e: &dyn std::fmt::Display) -> ItemReport {
     ItemReport {
-        error: Some(e.to_string()),
+        error: Some(crate::flags::as_flags(&e.to_string())),
         ..ItemReport::new(item, Status::Failed)
     }
 }

@@ -48,7 +48,7 @@ pub fn error_line(e: &anyhow::Error) -> String {
         }
         line.push_str(&s);
     }
-    line
+    hdma::flags::as_flags(&line)
 }
 
 /// Writes `bytes` to `out` atomically (replacing it only with `force`).

@@ -128,6 +128,7 @@ impl GpuBackend {
         self.rt.chunk_elements()
     }
 
+    #[doc(hidden)]
     /// Splits per-voxel buffers into chunks of `n` elements (a power of two, at least 64, at
     /// most the device's default), e.g. to exercise the chunked kernels on small grids.
     pub fn set_chunk_elements(&mut self, n: usize) -> Result<()> {
@@ -214,6 +215,9 @@ impl GpuBackend {
         f: &GpuField,
         border: Border,
     ) -> Result<PendingMedialAxis> {
+        // Checked before anything is recorded: a bad command would only show at the caller's
+        // `encoder.finish()`, outside hdma's error scopes.
+        self.mine(&f.buf, "the field")?;
         let dims = f.dims.clone();
         self.rt
             .scoped(|rt| {
@@ -235,6 +239,16 @@ impl GpuBackend {
             crate::gpu::runtime::wait(&rt.ctx, Some(submitted), rt.timeout)?;
             crate::gpu::stages::power::finish(rt, pending.inner)
         })
+    }
+
+    /// Fails with [`Error::Invalid`] when `b` lives on another device than this backend's.
+    fn mine(&self, b: &DevBuf, what: &str) -> Result<()> {
+        if b._count.mem.device != self.rt.ctx.id {
+            return Err(Error::Invalid(format!(
+                "{what} was made on another device (another GpuContext) than this backend's"
+            )));
+        }
+        Ok(())
     }
 
     /// Fails with [`Error::Dims`] when a grid of `n` voxels does not fit the device.
@@ -290,6 +304,7 @@ impl Backend for GpuBackend {
     }
 
     fn download(&mut self, f: &GpuField) -> Result<Grid> {
+        self.mine(&f.buf, "the field")?;
         let words = self.rt.scoped(|rt| rt.read_devbuf(&f.buf))?;
         let n = f.voxels();
         let data = (0..n).map(|i| ((words[i >> 5] >> (i & 31)) & 1) as u8);
@@ -297,6 +312,7 @@ impl Backend for GpuBackend {
     }
 
     fn edt(&mut self, f: &GpuField, border: Border) -> Result<Vec<i32>> {
+        self.mine(&f.buf, "the field")?;
         self.rt.scoped(|rt| {
             let mut rec = rt.recorder(&f.dims);
             let (dt, _) = crate::gpu::stages::edt::record(rt, &mut rec, f, border)?;
@@ -307,16 +323,19 @@ impl Backend for GpuBackend {
     }
 
     fn medial_axis(&mut self, f: &GpuField, border: Border) -> Result<(GpuLabels, Vec<Ball>)> {
+        self.mine(&f.buf, "the field")?;
         self.rt
             .scoped(|rt| crate::gpu::stages::power::medial_axis(rt, f, border))
     }
 
     fn read_dt(&mut self, l: &GpuLabels) -> Result<Vec<i32>> {
+        self.mine(&l.dt, "the labels")?;
         self.rt
             .scoped(|rt| Ok(bytemuck::cast_vec(rt.read_devbuf(&l.dt)?)))
     }
 
     fn read_labels(&mut self, l: &GpuLabels) -> Result<(Vec<i32>, Vec<u32>)> {
+        self.mine(&l.dt, "the labels")?;
         self.rt.scoped(|rt| {
             let v = rt.read_devbuf(&l.val)?;
             let lab = rt.read_devbuf(&l.lab)?;
@@ -325,10 +344,12 @@ impl Backend for GpuBackend {
     }
 
     fn labels_at(&mut self, l: &GpuLabels, points: &[u32]) -> Result<Vec<u32>> {
+        self.mine(&l.dt, "the labels")?;
         crate::gpu::stages::or_reduce::labels_at(&mut self.rt, l, points)
     }
 
     fn or_reduce(&mut self, f: &GpuField, factor: usize) -> Result<GpuField> {
+        self.mine(&f.buf, "the field")?;
         crate::gpu::stages::or_reduce::or_reduce(&mut self.rt, f, factor)
     }
 
@@ -345,6 +366,7 @@ impl Backend for GpuBackend {
         sc: Scale,
         sites: &[Site],
     ) -> Result<(u64, u64)> {
+        self.mine(&object.buf, "the object field")?;
         let ns = crate::volume::check_dims(site_dims)?;
         self.check_voxels(site_dims, ns)?;
         crate::gpu::stages::error::hamming(&mut self.rt, object, site_dims, sc, sites)

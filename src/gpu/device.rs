@@ -61,6 +61,13 @@ pub struct GpuContext {
     pub(crate) info: Option<wgpu::AdapterInfo>,
     pub(crate) faults: Arc<Mutex<Faults>>,
     pub(crate) kernels: Kernels,
+    /// This context's identity (buffers remember it: a field of another device is refused).
+    pub(crate) id: u64,
+}
+
+fn next_id() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -93,6 +100,7 @@ fn backends_name(b: wgpu::Backends) -> String {
 }
 
 impl GpuContext {
+    #[doc(hidden)]
     /// Compiles every one-chunk kernel again on this device (what [`GpuContext::new`] does
     /// after opening it) and drops the result: `hdma bench` times device creation and
     /// pipeline compilation apart with it.
@@ -191,6 +199,11 @@ impl GpuContext {
     /// ```
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Result<Self> {
         crate::gpu::limits::check(&device.limits())?;
+        if crate::gpu::runtime::sync::is_lost(&device) {
+            return Err(Error::DeviceLost {
+                reason: "the device handed to hdma is already lost".into(),
+            });
+        }
         let kernels = Kernels::new(&device)?;
         Ok(GpuContext {
             device,
@@ -198,6 +211,7 @@ impl GpuContext {
             info: None,
             faults: Arc::new(Mutex::new(Faults::default())),
             kernels,
+            id: next_id(),
         })
     }
 
@@ -235,6 +249,7 @@ impl GpuContext {
             info,
             faults,
             kernels,
+            id: next_id(),
         })
     }
 

@@ -480,6 +480,7 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
     let def = k.def();
     let label = format!("{}.{} x{chunks}", def.file, def.entry);
     let src = kernel_source(def, chunks, shift);
+    let int = device.push_error_scope(wgpu::ErrorFilter::Internal);
     let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -534,7 +535,8 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
     });
     let ve = pollster::block_on(scope.pop());
     let oe = pollster::block_on(oom.pop());
-    if let Some(source) = oe.or(ve) {
+    let ie = pollster::block_on(int.pop());
+    if let Some(source) = oe.or(ve).or(ie) {
         return Err(Error::from_wgpu(
             format!("compiling kernel {label}"),
             source,

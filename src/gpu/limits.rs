@@ -46,7 +46,9 @@ pub fn check_limits(have: &wgpu::Limits) -> Result<()> {
 
 pub(crate) fn check(have: &wgpu::Limits) -> Result<()> {
     let need = required_limits();
-    let pairs: [(&'static str, u64, u64); 7] = [
+    let uniform = std::mem::size_of::<crate::gpu::wgsl::Params>()
+        .max(std::mem::size_of::<crate::render::RenderParams>()) as u64;
+    let pairs: [(&'static str, u64, u64); 9] = [
         (
             "max_storage_buffers_per_shader_stage",
             need.max_storage_buffers_per_shader_stage.into(),
@@ -74,9 +76,20 @@ pub(crate) fn check(have: &wgpu::Limits) -> Result<()> {
             have.max_compute_workgroups_per_dimension.into(),
         ),
         (
+            // The uniform at binding 0, then every storage buffer of the heaviest kernel.
+            "max_bindings_per_bind_group",
+            u64::from(heaviest(1).1) + 1,
+            have.max_bindings_per_bind_group.into(),
+        ),
+        (
+            "max_uniform_buffer_binding_size",
+            uniform,
+            have.max_uniform_buffer_binding_size,
+        ),
+        (
+            // WebGPU's own minimum; the grids a device takes grow with it.
             "max_storage_buffer_binding_size",
-            // One chunk of at least 64 elements.
-            256,
+            need.max_storage_buffer_binding_size,
             have.max_storage_buffer_binding_size,
         ),
     ];

@@ -99,7 +99,7 @@ pub fn load_mesh(
         return Err(Error::format(
             path,
             format!(
-                "the mesh encloses no voxel centre at voxel size {} (a flat or open surface? try --conservative or a finer --resolution)",
+                "the mesh encloses no voxel centre at voxel size {} (a flat or open surface? try VoxelizeOptions::conservative or a finer VoxelizeOptions::resolution)",
                 v.world.voxel_size
             ),
         ));

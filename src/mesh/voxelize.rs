@@ -114,18 +114,18 @@ pub fn voxelize(
         Some(s) if s.is_finite() && s > 0.0 => s,
         Some(s) => {
             return Err(Error::Invalid(format!(
-                "--voxel-size {s}: expected a positive number"
+                "VoxelizeOptions::voxel_size {s}: expected a positive number"
             )))
         }
         None => {
             if opts.resolution == 0 {
                 return Err(Error::Invalid(
-                    "--resolution 0: expected at least 1 voxel".into(),
+                    "VoxelizeOptions::resolution 0: expected at least 1 voxel".into(),
                 ));
             }
             if longest <= 0.0 {
                 return Err(Error::Invalid(
-                    "the mesh is a single point: give --voxel-size".into(),
+                    "the mesh is a single point: give VoxelizeOptions::voxel_size".into(),
                 ));
             }
             longest / opts.resolution as f64
@@ -138,7 +138,7 @@ pub fn voxelize(
         let n = (ext[a] / h).ceil().max(1.0);
         if n > 1e6 {
             return Err(Error::Invalid(format!(
-                "the mesh spans {n} voxels along axis {a}: use a larger --voxel-size or smaller --resolution"
+                "the mesh spans {n} voxels along axis {a}: use a larger VoxelizeOptions::voxel_size or smaller VoxelizeOptions::resolution"
             )));
         }
         let n = n as usize;

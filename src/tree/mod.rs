@@ -378,16 +378,17 @@ pub fn build_with<B: Backend>(
         )));
     }
     if opts.dag && opts.algorithm != Algorithm::Reversible {
-        return Err(Error::Invalid("the Sphere-DAG is defined on the reversible pyramid: use --algorithm reversible with --dag".into()));
+        return Err(Error::Invalid("the Sphere-DAG is defined on the reversible pyramid: use Algorithm::Reversible with BuildOptions::dag".into()));
     }
     if opts.nested && opts.algorithm != Algorithm::Tight {
         return Err(Error::Invalid(
-            "--nested applies to the tight tree (the extended tree is always nested)".into(),
+            "BuildOptions::nested applies to the tight tree (the extended tree is always nested)"
+                .into(),
         ));
     }
     if opts.max_spheres == Some(0) {
         return Err(Error::Invalid(
-            "--max-spheres 0: a level needs at least one sphere".into(),
+            "BuildOptions::max_spheres 0: a level needs at least one sphere".into(),
         ));
     }
     let object_voxels = grid.count() as u64;
@@ -405,6 +406,11 @@ pub fn build_with<B: Backend>(
         need.host += 2;
     }
     crate::limits::check_build(grid.dims(), need, backend.device_memory())?;
+    rep.note(format!(
+        "medial axis of {:?} ({object_voxels} object voxels) on {}",
+        grid.dims(),
+        backend.describe()
+    ))?;
     let t0 = Instant::now();
     let mut st = BuildStats::default();
     let finest = backend.upload(grid)?;
@@ -417,7 +423,7 @@ pub fn build_with<B: Backend>(
     };
     if opts.branch < 2 {
         return Err(Error::Invalid(format!(
-            "--branch {}: a level needs at least 2 children per sphere",
+            "BuildOptions::branch {}: a level needs at least 2 children per sphere",
             opts.branch
         )));
     }

@@ -84,6 +84,11 @@ impl<'a> Reporter<'a> {
         }
     }
 
+    /// The build's cancel token, if any.
+    pub fn token(&self) -> Option<CancelToken> {
+        self.cancel.cloned()
+    }
+
     /// Fails with [`Error::Cancelled`] once the token is cancelled.
     pub fn check(&self) -> Result<()> {
         match self.cancel {
@@ -120,8 +125,11 @@ impl<'a> Reporter<'a> {
 }
 
 /// A build running on a thread of its own ([`spawn_build`]).
+///
+/// Dropping the handle without [`BuildHandle::join`] cancels the build (its thread ends at
+/// the next check and releases the backend).
 pub struct BuildHandle<B> {
-    thread: std::thread::JoinHandle<(B, Result<(SphereTree, BuildStats)>)>,
+    thread: Option<std::thread::JoinHandle<(B, Result<(SphereTree, BuildStats)>)>>,
     cancel: CancelToken,
     latest: Arc<Mutex<Option<Progress>>>,
 }
@@ -138,13 +146,22 @@ impl<B> BuildHandle<B> {
     }
     /// Whether the build has ended (then [`BuildHandle::join`] does not block).
     pub fn is_finished(&self) -> bool {
-        self.thread.is_finished()
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
     /// Waits for the end of the build; gives the backend back with the result.
-    pub fn join(self) -> (B, Result<(SphereTree, BuildStats)>) {
-        match self.thread.join() {
+    pub fn join(mut self) -> (B, Result<(SphereTree, BuildStats)>) {
+        let t = self.thread.take().expect("joined once");
+        match t.join() {
             Ok(r) => r,
             Err(p) => std::panic::resume_unwind(p),
+        }
+    }
+}
+
+impl<B> Drop for BuildHandle<B> {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            self.cancel.cancel();
         }
     }
 }
@@ -187,7 +204,7 @@ pub fn spawn_build<B: Backend + Send + 'static>(
         (backend, r)
     });
     BuildHandle {
-        thread,
+        thread: Some(thread),
         cancel,
         latest,
     }

@@ -75,7 +75,20 @@ pub(super) fn levels<B: Backend>(
     drop(set);
     let sizes = targets(units.len(), opts.branch, opts.max_spheres);
     rep.check()?;
-    let snaps = divide(objects, &units, &sizes);
+    let token = rep.token();
+    let cancelled = move || token.as_ref().is_some_and(|t| t.is_cancelled());
+    let levels_to_divide = sizes.len().max(1);
+    let snaps = divide(objects, &units, &sizes, &cancelled, &mut |i, n| {
+        let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
+        // A cancellation shows through `cancelled` and the check below.
+        let _ = rep.say(
+            Phase::Note,
+            0,
+            n,
+            frac,
+            format!("divided: {n} sets ({} of {levels_to_divide} levels)", i + 1),
+        );
+    });
     drop(units);
     rep.check()?;
     st.fitting += t.elapsed();

@@ -215,7 +215,12 @@ fn structured_progress_counts_up_to_done_and_cancel_stops_a_build() {
         assert!(seen.windows(2).all(|w| w[0].fraction <= w[1].fraction));
         let last = seen.last().unwrap();
         assert_eq!((last.phase, last.fraction), (Phase::Done, 1.0));
-        assert_eq!(seen[0].phase, Phase::Leaves);
+        // A note first (what is being done), then the leaves.
+        assert_eq!(seen[0].phase, Phase::Note);
+        assert_eq!(
+            seen.iter().find(|p| p.phase != Phase::Note).map(|p| p.phase),
+            Some(Phase::Leaves)
+        );
         // Each level report names its level counted from the finest, with its sphere count.
         let n = tree.levels.len();
         for p in seen
@@ -367,4 +372,190 @@ fn upload_without_a_context_in_world_units_with_the_callers_usages() {
         &bytes[..std::mem::size_of_val(nodes.as_slice())],
         bytemuck::cast_slice::<_, u8>(&nodes)
     );
+}
+
+#[test]
+fn a_field_of_another_device_is_refused_before_anything_is_recorded() {
+    let Some((d1, q1)) = renderer_device(required_limits()) else {
+        return;
+    };
+    let (d2, q2) = renderer_device(required_limits()).unwrap();
+    let seen: Arc<Mutex<Vec<String>>> = Arc::default();
+    let s = seen.clone();
+    d1.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+        s.lock().unwrap().push(e.to_string())
+    }));
+    let mut gpu1 = GpuBackend::with_context(Arc::new(
+        GpuContext::from_device(d1.clone(), q1.clone()).unwrap(),
+    ))
+    .unwrap();
+    let mut gpu2 =
+        GpuBackend::with_context(Arc::new(GpuContext::from_device(d2, q2).unwrap())).unwrap();
+    let g = shape("ball:12");
+    let field2 = gpu2.upload(&g).unwrap();
+    for r in [
+        gpu1.medial_axis(&field2, Border::Background).map(|_| ()),
+        gpu1.download(&field2).map(|_| ()),
+        gpu1.or_reduce(&field2, 2).map(|_| ()),
+    ] {
+        match r {
+            Err(Error::Invalid(m)) => assert!(m.contains("another device"), "{m}"),
+            r => panic!("expected a refusal, got {r:?}"),
+        }
+    }
+    let mut enc = d1.create_command_encoder(&Default::default());
+    let mine = d1.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("caller"),
+        size: 16,
+        usage: wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    enc.clear_buffer(&mine, 0, None);
+    assert!(matches!(
+        gpu1.encode_medial_axis(&mut enc, &field2, Border::Background),
+        Err(Error::Invalid(_))
+    ));
+    // The caller's encoder is untouched: it finishes and submits cleanly.
+    q1.submit([enc.finish()]);
+    let _ = d1.poll(wgpu::PollType::wait_indefinitely());
+    assert!(
+        seen.lock().unwrap().is_empty(),
+        "{:?}",
+        seen.lock().unwrap()
+    );
+}
+
+#[test]
+fn finishing_a_medial_axis_whose_commands_never_ran_is_an_error() {
+    let Some(ctx) = gpu_context() else { return };
+    let mut gpu = GpuBackend::with_context(ctx.clone()).unwrap();
+    let g = shape("balls:24");
+    let f = gpu.upload(&g).unwrap();
+    let device = ctx.device();
+    // Dropped encoder, another submission's index.
+    let mut enc = device.create_command_encoder(&Default::default());
+    let p = gpu
+        .encode_medial_axis(&mut enc, &f, Border::Background)
+        .unwrap();
+    drop(enc);
+    let idx = ctx.queue().submit([]);
+    match gpu.finish_medial_axis(p, idx) {
+        Err(Error::Invalid(m)) => assert!(m.contains("submit the encoder"), "{m}"),
+        r => panic!("expected an error, got {:?}", r.map(|x| x.1.len())),
+    }
+    // Submitted only after the finish: refused too; the next proper round works.
+    let mut enc = device.create_command_encoder(&Default::default());
+    let p = gpu
+        .encode_medial_axis(&mut enc, &f, Border::Background)
+        .unwrap();
+    let idx = ctx.queue().submit([]);
+    assert!(gpu.finish_medial_axis(p, idx).is_err());
+    ctx.queue().submit([enc.finish()]);
+    let mut enc = device.create_command_encoder(&Default::default());
+    let p = gpu
+        .encode_medial_axis(&mut enc, &f, Border::Background)
+        .unwrap();
+    let idx = ctx.queue().submit([enc.finish()]);
+    let (_, balls) = gpu.finish_medial_axis(p, idx).unwrap();
+    assert_eq!(
+        balls,
+        CpuBackend.medial_axis(&g, Border::Background).unwrap().1
+    );
+}
+
+#[test]
+fn a_lost_borrowed_device_is_device_lost() {
+    let Some((device, queue)) = renderer_device(required_limits()) else {
+        return;
+    };
+    let ctx = Arc::new(GpuContext::from_device(device.clone(), queue.clone()).unwrap());
+    let mut gpu = GpuBackend::with_context(ctx).unwrap();
+    let g = shape("torus:24");
+    assert!(build(&mut gpu, &g, &Default::default(), &mut |_| {}).is_ok());
+    device.destroy();
+    let e = build(&mut gpu, &g, &Default::default(), &mut |_| {}).unwrap_err();
+    assert!(matches!(e, Error::DeviceLost { .. }), "{e}");
+    let e = GpuContext::from_device(device, queue).unwrap_err();
+    assert!(matches!(e, Error::DeviceLost { .. }), "{e}");
+}
+
+#[test]
+fn the_limits_check_names_every_limit_the_kernels_use() {
+    let need = required_limits();
+    let cases: [(&str, wgpu::Limits); 4] = [
+        (
+            "max_bindings_per_bind_group",
+            wgpu::Limits {
+                max_bindings_per_bind_group: 4,
+                ..need.clone()
+            },
+        ),
+        (
+            "max_uniform_buffer_binding_size",
+            wgpu::Limits {
+                max_uniform_buffer_binding_size: 16,
+                ..need.clone()
+            },
+        ),
+        (
+            "max_storage_buffer_binding_size",
+            wgpu::Limits {
+                max_storage_buffer_binding_size: 256,
+                ..need.clone()
+            },
+        ),
+        (
+            "max_compute_workgroup_size_x",
+            wgpu::Limits {
+                max_compute_workgroup_size_x: 16,
+                ..need.clone()
+            },
+        ),
+    ];
+    for (name, lim) in cases {
+        match hdma::gpu::check_limits(&lim) {
+            Err(Error::LimitsTooLow { limit, .. }) => assert_eq!(limit, name),
+            r => panic!("{name}: {r:?}"),
+        }
+    }
+}
+
+#[test]
+fn upload_takes_exactly_the_callers_usages_and_refuses_infinite_world_units() {
+    let g = shape("ball:10");
+    let (tree, _) = build(&mut CpuBackend, &g, &Default::default(), &mut |_| {}).unwrap();
+    let huge = hdma::export::World {
+        origin: [0.0; 3],
+        voxel_size: 1e300,
+    };
+    assert!(matches!(
+        hdma::layout::flatten_in(&tree, Some(&huge)),
+        Err(Error::Invalid(_))
+    ));
+    let Some((device, queue)) = renderer_device(required_limits()) else {
+        return;
+    };
+    let usage = wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC;
+    let up = upload_to(
+        &device,
+        &queue,
+        &tree,
+        &UploadOptions::default().with_usage(usage),
+    )
+    .unwrap();
+    assert_eq!(up.buffers.nodes.usage(), usage);
+    // Ready without any submission: copy it out and compare.
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size: up.buffers.nodes.size(),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(&up.buffers.nodes, 0, &staging, 0, up.buffers.nodes.size());
+    queue.submit([enc.finish()]);
+    staging.map_async(wgpu::MapMode::Read, .., |r| r.unwrap());
+    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
+    let bytes = staging.get_mapped_range(..).unwrap().to_vec();
+    assert_eq!(bytes, bytemuck::cast_slice::<_, u8>(&up.nodes));
 }

@@ -691,7 +691,7 @@ fn device_lost_mid_build_ends_the_build_with_an_error() {
         .expect("the build hangs after the device was lost");
     assert!(levels >= 2, "the build ended before the device was lost");
     let msg = r.expect_err("a build on a lost device must fail");
-    assert!(msg.starts_with("GPU: device lost"), "{msg}");
+    assert!(msg.starts_with("GPU device lost"), "{msg}");
 }
 
 #[test]

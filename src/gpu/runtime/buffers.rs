@@ -5,6 +5,8 @@ use std::sync::Arc;
 /// Device bytes held by the buffers of one runtime, and the peak.
 #[derive(Default, Debug)]
 pub struct MemCount {
+    /// The [`crate::gpu::GpuContext::id`] of the device the buffers live on.
+    pub(crate) device: u64,
     pub(crate) cur: AtomicU64,
     pub(crate) peak: AtomicU64,
     /// Bumped on every free (the bind-group cache drops its groups then).
@@ -45,6 +47,15 @@ pub struct DevBuf {
 }
 
 impl DevBuf {
+    /// The device buffers, in order: element `i` is word `i % chunk_len()` of buffer
+    /// `i / chunk_len()` (one chunk unless the grid exceeds one storage binding).
+    pub fn buffers(&self) -> &[wgpu::Buffer] {
+        &self.parts
+    }
+    /// Elements per chunk.
+    pub fn chunk_len(&self) -> usize {
+        self.chunk
+    }
     /// Number of elements.
     pub fn len(&self) -> usize {
         self.len

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod buffers;
-mod sync;
+pub(crate) mod sync;
 use buffers::Counted;
 pub(crate) use buffers::STORAGE;
 pub use buffers::{DevBuf, MemCount, PlainBuf};
@@ -195,6 +195,7 @@ pub struct Runtime {
 impl Runtime {
     /// A runtime on `ctx` with per-voxel buffers in chunks of `2^shift` elements.
     pub(crate) fn new(ctx: Arc<GpuContext>, shift: u32, max_chunks: usize) -> Self {
+        let id = ctx.id;
         let mk = |label| {
             ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -213,7 +214,10 @@ impl Runtime {
             profiling: false,
             timings: Vec::new(),
             read_back: 0,
-            mem: Arc::default(),
+            mem: Arc::new(MemCount {
+                device: id,
+                ..Default::default()
+            }),
             uniforms: HashMap::new(),
             groups: HashMap::new(),
             groups_frees: 0,
@@ -468,6 +472,11 @@ impl Runtime {
     /// Clears `b` to zero.
     pub(crate) fn clear(&self, rec: &mut Recorder, b: &wgpu::Buffer) {
         rec.enc.clear_buffer(b, 0, None);
+    }
+
+    /// Clears `size` bytes of `b` from byte `offset`.
+    pub(crate) fn clear_range(&self, rec: &mut Recorder, b: &wgpu::Buffer, offset: u64, size: u64) {
+        rec.enc.clear_buffer(b, offset, Some(size));
     }
 
     /// Clears `b` from byte `offset` on.

@@ -49,6 +49,7 @@ pub(crate) fn read_words(
     });
     enc.copy_buffer_to_buffer(src, (offset * 4) as u64, &staging, 0, size);
     let idx = ctx.queue.submit([enc.finish()]);
+    let mine = idx.clone();
     let (tx, rx) = std::sync::mpsc::channel();
     staging.map_async(wgpu::MapMode::Read, .., move |r| {
         let _ = tx.send(r);
@@ -66,8 +67,9 @@ pub(crate) fn read_words(
             }
             Err(std::sync::mpsc::TryRecvError::Empty) => {}
         }
+        // Only this read-back's submission: never wait for the caller's own work.
         dev.poll(wgpu::PollType::Wait {
-            submission_index: None,
+            submission_index: Some(mine.clone()),
             timeout,
         })
         .map_err(|source| Error::Poll {
@@ -105,11 +107,13 @@ pub(crate) fn read_words(
 /// error, wins over `f`'s result.
 pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Result<T> {
     ctx.check_faults()?;
+    let int = ctx.device.push_error_scope(wgpu::ErrorFilter::Internal);
     let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
     let val = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
     let r = f();
     let ve = pollster::block_on(val.pop());
     let oe = pollster::block_on(oom.pop());
+    let ie = pollster::block_on(int.pop());
     // A lost device explains any validation error that follows it; its callback only runs
     // when the device is polled.
     if ve.is_some() || oe.is_some() || r.is_err() {
@@ -119,6 +123,25 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
         });
     }
     ctx.check_faults()?;
+    // On a borrowed device the loss callback is the caller's, and wgpu drops the "device
+    // lost" errors themselves: ask the device.
+    if (ve.is_some() || oe.is_some() || ie.is_some() || r.is_err()) && is_lost(&ctx.device) {
+        let what = match (&ve, &oe, &ie, &r) {
+            (Some(e), _, _, _) | (_, Some(e), _, _) | (_, _, Some(e), _) => {
+                crate::error::one_line(e)
+            }
+            (_, _, _, Err(e)) => e.to_string(),
+            _ => String::new(),
+        };
+        return Err(Error::DeviceLost {
+            reason: format!(
+                "the device is lost (destroyed, reset or removed); hdma's work failed with: {what}"
+            ),
+        });
+    }
+    if let Some(source) = ie {
+        return Err(Error::from_wgpu("hdma's GPU work", source));
+    }
     if let Some(source) = oe {
         return Err(Error::from_wgpu("hdma's GPU work", source));
     }
@@ -126,4 +149,19 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
         return Err(Error::from_wgpu("hdma's GPU work", source));
     }
     r
+}
+
+/// Whether `device` is lost: an invalid request (a buffer both MAP_READ and MAP_WRITE) gives a
+/// validation error on a live device, and nothing on a lost one (wgpu checks the device first
+/// and leaves the loss to the device-lost callback, which may be the caller's).
+pub(crate) fn is_lost(device: &wgpu::Device) -> bool {
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let probe = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("hdma device-loss probe"),
+        size: 4,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::MAP_WRITE,
+        mapped_at_creation: false,
+    });
+    drop(probe);
+    pollster::block_on(scope.pop()).is_none()
 }

@@ -8,6 +8,9 @@ use crate::gpu::runtime::{DevBuf, PlainBuf, Recorder, Runtime};
 use crate::medial::Ball;
 use crate::volume::dims3;
 
+/// The header's `pad` before the recorded commands clear it.
+const SENTINEL: u32 = 0x5EED_0001;
+
 /// The marks buffer of one medial axis.
 pub(crate) struct Marks {
     pub buf: PlainBuf,
@@ -31,27 +34,35 @@ impl Marks {
             .max(1024)
             .min((max_words - RDMA_HEADER_WORDS - nw) / 2);
         let buf = rt.plain(RDMA_HEADER_WORDS + nw + 2 * cap, "hdma rdma marks")?;
+        // `pad` is a sentinel: written non-zero with the header (the queue's next
+        // submission), cleared by a recorded command. Still set at read time, it says the
+        // recorded commands never ran (a caller's encoder dropped or submitted too late).
         let header = RdmaHeader {
             marked: 0,
             bit_words: nw as u32,
             list_cap: cap as u32,
-            pad: 0,
+            pad: SENTINEL,
         };
-        // The header goes with the next submission, before the recorded clear of the rest.
+        // The header goes with the next submission, before the recorded clears.
         rt.ctx
             .queue
             .write_buffer(&buf, 0, bytemuck::bytes_of(&header));
+        rt.clear_range(rec, &buf, 12, 4);
         rt.clear_from(rec, &buf, std::mem::size_of::<RdmaHeader>() as u64);
         Ok(Marks { buf, header })
     }
 
     /// The marked balls in increasing index order (after the marking pass was submitted).
     pub fn balls(&self, rt: &mut Runtime, dims: &[usize], dt: &DevBuf) -> Result<Vec<Ball>> {
-        let marked = rt
-            .read_words(&self.buf, 0, 1)?
-            .first()
-            .copied()
-            .unwrap_or(0) as usize;
+        let head = rt.read_words(&self.buf, 0, 4)?;
+        if head.get(3) != Some(&0) {
+            return Err(Error::Invalid(
+                "the medial axis was read before its commands ran: submit the encoder given to \
+                 encode_medial_axis, then call finish_medial_axis with that submission's index"
+                    .into(),
+            ));
+        }
+        let marked = head[0] as usize;
         let mut balls = Vec::with_capacity(marked);
         if marked == 0 {
             return Ok(balls);

@@ -423,12 +423,22 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
 const FULL_EFFORT: usize = 1024;
 
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
-/// (ascending).
-pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot> {
+/// (ascending). `after(i, n)` hears each recorded level; once `cancelled()`, the sets stop
+/// splitting and the levels so far come back (the caller reports the cancellation).
+pub fn divide(
+    obj: &Objects,
+    units: &[Unit],
+    targets: &[usize],
+    cancelled: &(dyn Fn() -> bool + Sync),
+    after: &mut dyn FnMut(usize, usize),
+) -> Vec<Snapshot> {
     let all: Vec<u32> = (0..units.len() as u32).collect();
     let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
     let mut out: Vec<Snapshot> = Vec::new();
     for &k in targets {
+        if cancelled() {
+            break;
+        }
         let m = if out.is_empty() {
             vec![k]
         } else {
@@ -442,6 +452,9 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
             .into_par_iter()
             .zip(m)
             .map(|(n, m)| {
+                if cancelled() {
+                    return vec![n];
+                }
                 // Several ways to cut the set; the one with the least excess wins.
                 // Levels of many spheres take the cheapest way only.
                 // The ways run side by side (the coarse levels have few parents to share out).
@@ -494,6 +507,7 @@ pub fn divide(obj: &Objects, units: &[Unit], targets: &[usize]) -> Vec<Snapshot>
         for (i, n) in alive.iter_mut().enumerate() {
             n.anc = i as u32;
         }
+        after(out.len() - 1, alive.len());
     }
     out
 }
