@@ -1,7 +1,8 @@
 //! Peak device memory of whole builds on the GPU backend:
 //! `cargo run --release --example device_memory -- FILE...` prints, per file and algorithm,
 //! [`hdma::gpu::GpuBackend::peak_device_bytes`] in bytes and per voxel (the figure behind the
-//! backend's `memory_need`, BENCHMARKS.md).
+//! backend's `memory_need`, BENCHMARKS.md), and the build's submissions
+//! ([`hdma::gpu::GpuBackend::submissions`]).
 use hdma::tree::{build, Algorithm, BuildOptions};
 
 fn main() {
@@ -17,12 +18,17 @@ fn main() {
             };
             gpu.reset_peak();
             let before = gpu.device_bytes();
-            build(&mut gpu, &g, &opts, &mut |_| {}).expect("build");
+            let (s0, w0) = gpu.submissions();
+            let (tree, _) = build(&mut gpu, &g, &opts, &mut |_| {}).expect("build");
             let peak = gpu.peak_device_bytes() - before;
+            let (s1, w1) = gpu.submissions();
             println!(
-                "{path} {:?} {algorithm:?}: peak {peak} device bytes = {:.2} B/voxel",
+                "{path} {:?} {algorithm:?}: peak {peak} device bytes = {:.2} B/voxel; {} levels, {} submissions, {} of them blocking read-backs",
                 g.dims(),
-                peak as f64 / g.len() as f64
+                peak as f64 / g.len() as f64,
+                tree.levels.len(),
+                s1 - s0,
+                w1 - w0
             );
         }
     }

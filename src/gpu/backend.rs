@@ -165,6 +165,12 @@ impl GpuBackend {
         self.rt.take_timings()
     }
 
+    /// `(submissions, blocking read-backs)` of this backend so far (the read-backs are
+    /// submissions too, each waiting for its own copy only).
+    pub fn submissions(&self) -> (u64, u64) {
+        self.rt.submissions()
+    }
+
     /// Bytes read back from the device so far.
     pub fn read_back_bytes(&self) -> u64 {
         self.rt.read_back_bytes()

@@ -124,12 +124,15 @@ impl<'a> Reporter<'a> {
     }
 }
 
+/// What a build thread gives back: the backend and the build's result.
+type Outcome<B> = (B, Result<(SphereTree, BuildStats)>);
+
 /// A build running on a thread of its own ([`spawn_build`]).
 ///
 /// Dropping the handle without [`BuildHandle::join`] cancels the build (its thread ends at
 /// the next check and releases the backend).
 pub struct BuildHandle<B> {
-    thread: Option<std::thread::JoinHandle<(B, Result<(SphereTree, BuildStats)>)>>,
+    thread: Option<std::thread::JoinHandle<Outcome<B>>>,
     cancel: CancelToken,
     latest: Arc<Mutex<Option<Progress>>>,
 }

@@ -218,7 +218,9 @@ fn structured_progress_counts_up_to_done_and_cancel_stops_a_build() {
         // A note first (what is being done), then the leaves.
         assert_eq!(seen[0].phase, Phase::Note);
         assert_eq!(
-            seen.iter().find(|p| p.phase != Phase::Note).map(|p| p.phase),
+            seen.iter()
+                .find(|p| p.phase != Phase::Note)
+                .map(|p| p.phase),
             Some(Phase::Leaves)
         );
         // Each level report names its level counted from the finest, with its sphere count.

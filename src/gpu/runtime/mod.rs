@@ -186,6 +186,9 @@ pub struct Runtime {
     profiling: bool,
     timings: Vec<StageTime>,
     read_back: u64,
+    /// Submissions, and the read-backs among them (each waits for the device).
+    submits: std::sync::atomic::AtomicU64,
+    waits: u64,
     mem: Arc<MemCount>,
     uniforms: HashMap<Vec<u8>, wgpu::Buffer>,
     groups: HashMap<GroupKey, wgpu::BindGroup>,
@@ -214,6 +217,8 @@ impl Runtime {
             profiling: false,
             timings: Vec::new(),
             read_back: 0,
+            submits: Default::default(),
+            waits: 0,
             mem: Arc::new(MemCount {
                 device: id,
                 ..Default::default()
@@ -284,6 +289,11 @@ impl Runtime {
     /// Bytes read back so far.
     pub(crate) fn read_back_bytes(&self) -> u64 {
         self.read_back
+    }
+
+    /// `(submissions, blocking read-backs)` so far.
+    pub(crate) fn submissions(&self) -> (u64, u64) {
+        (self.submits.load(Ordering::Relaxed), self.waits)
     }
 
     pub(crate) fn set_profiling(&mut self, on: bool) {
@@ -385,6 +395,8 @@ impl Runtime {
     ) -> Result<Vec<u32>> {
         let out = read_words(&self.ctx, src, offset, words, self.timeout)?;
         self.read_back += (words * 4) as u64;
+        self.waits += 1;
+        self.submits.fetch_add(1, Ordering::Relaxed);
         Ok(out)
     }
 
@@ -447,6 +459,7 @@ impl Runtime {
 
     /// Submits what `rec` holds (without waiting).
     pub(crate) fn submit(&self, rec: Recorder) -> wgpu::SubmissionIndex {
+        self.submits.fetch_add(1, Ordering::Relaxed);
         self.ctx.queue.submit([rec.enc.finish()])
     }
 
