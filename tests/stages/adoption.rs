@@ -37,6 +37,23 @@ fn renderer_device(limits: wgpu::Limits) -> Option<(wgpu::Device, wgpu::Queue)> 
     )
 }
 
+/// Every byte of `buf` (it needs COPY_SRC), through the test's own staging buffer.
+fn read_back(device: &wgpu::Device, queue: &wgpu::Queue, buf: &wgpu::Buffer) -> Vec<u8> {
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size: buf.size(),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(buf, 0, &staging, 0, buf.size());
+    queue.submit([enc.finish()]);
+    staging.map_async(wgpu::MapMode::Read, .., |r| r.unwrap());
+    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
+    let bytes = staging.get_mapped_range(..).unwrap().to_vec();
+    bytes
+}
+
 fn shape(spec: &str) -> hdma::volume::Grid {
     hdma::shapes::parse_shape(spec).expect("shape")
 }
@@ -358,18 +375,7 @@ fn upload_without_a_context_in_world_units_with_the_callers_usages() {
         .usage()
         .contains(wgpu::BufferUsages::VERTEX));
     // Read the node buffer back: the bytes of the host copy.
-    let staging = device.create_buffer(&wgpu::BufferDescriptor {
-        label: None,
-        size: up.buffers.nodes.size(),
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut enc = device.create_command_encoder(&Default::default());
-    enc.copy_buffer_to_buffer(&up.buffers.nodes, 0, &staging, 0, up.buffers.nodes.size());
-    queue.submit([enc.finish()]);
-    staging.map_async(wgpu::MapMode::Read, .., |r| r.unwrap());
-    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
-    let bytes = staging.get_mapped_range(..).unwrap().to_vec();
+    let bytes = read_back(&device, &queue, &up.buffers.nodes);
     assert_eq!(
         &bytes[..std::mem::size_of_val(nodes.as_slice())],
         bytemuck::cast_slice::<_, u8>(&nodes)
@@ -547,17 +553,6 @@ fn upload_takes_exactly_the_callers_usages_and_refuses_infinite_world_units() {
     .unwrap();
     assert_eq!(up.buffers.nodes.usage(), usage);
     // Ready without any submission: copy it out and compare.
-    let staging = device.create_buffer(&wgpu::BufferDescriptor {
-        label: None,
-        size: up.buffers.nodes.size(),
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut enc = device.create_command_encoder(&Default::default());
-    enc.copy_buffer_to_buffer(&up.buffers.nodes, 0, &staging, 0, up.buffers.nodes.size());
-    queue.submit([enc.finish()]);
-    staging.map_async(wgpu::MapMode::Read, .., |r| r.unwrap());
-    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
-    let bytes = staging.get_mapped_range(..).unwrap().to_vec();
+    let bytes = read_back(&device, &queue, &up.buffers.nodes);
     assert_eq!(bytes, bytemuck::cast_slice::<_, u8>(&up.nodes));
 }
