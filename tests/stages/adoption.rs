@@ -51,6 +51,7 @@ fn read_back(device: &wgpu::Device, queue: &wgpu::Queue, buf: &wgpu::Buffer) -> 
     staging.map_async(wgpu::MapMode::Read, .., |r| r.unwrap());
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
     let bytes = staging.get_mapped_range(..).unwrap().to_vec();
+    staging.unmap();
     bytes
 }
 
