@@ -82,7 +82,7 @@ fn main() -> hdma::Result<()> {
             origin: [-1.0, -1.0, -1.0],
             voxel_size: 2.0 / grid.dims()[0] as f64,
         });
-    let up = upload_to(&device, &queue, &tree, &opts)?;
+    let up = upload_to(&device, &tree, &opts)?;
     println!(
         "uploaded {} nodes in {} levels (VERTEX | STORAGE); root radius {:.3} world units",
         up.buffers.node_count, up.buffers.level_count, up.nodes[0].radius

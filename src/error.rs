@@ -179,10 +179,8 @@ impl Error {
         match &source {
             wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory { what, source },
             wgpu::Error::Validation { description, .. } => {
-                if description.contains("device is lost")
-                    || description.contains("Device is lost")
-                    || description.contains("Parent device is lost")
-                {
+                // wgpu-core's `DeviceError::Lost` reads "Parent device is lost".
+                if description.to_lowercase().contains("device is lost") {
                     Error::DeviceLost {
                         reason: format!("{what}: {}", one_line(&source)),
                     }

@@ -17,13 +17,9 @@ const FLAGS: &[(&str, &str)] = &[
 
 /// `msg` with every library option name replaced by its command-line flag.
 pub fn as_flags(msg: &str) -> String {
-    let mut s = msg.to_string();
-    for (lib, flag) in FLAGS {
-        if s.contains(lib) {
-            s = s.replace(lib, flag);
-        }
-    }
-    s
+    FLAGS
+        .iter()
+        .fold(msg.to_string(), |s, (lib, flag)| s.replace(lib, flag))
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use crate::export::World;
 use crate::gpu::device::GpuContext;
+use crate::gpu::runtime::capture;
 use crate::tree::SphereTree;
 use bytemuck::{Pod, Zeroable};
 
@@ -209,7 +210,7 @@ pub struct Uploaded {
     pub levels: Vec<LevelRange>,
 }
 
-/// Uploads the flat layout of `tree` with nothing but a device and its queue (no
+/// Uploads the flat layout of `tree` with nothing but a device (no
 /// [`GpuContext`], no kernel compiled, no callback installed): the buffers are written
 /// through a mapping at creation, so they hold the tree on return, with exactly the usages
 /// asked (any valid set: `VERTEX`, `STORAGE`, `MAP_WRITE | COPY_SRC`, …). Buffer
@@ -219,18 +220,17 @@ pub struct Uploaded {
 /// ```
 /// # fn main() -> hdma::Result<()> {
 /// # let Ok(ctx) = hdma::gpu::GpuContext::new() else { return Ok(()) };
-/// # let (device, queue) = (ctx.device().clone(), ctx.queue().clone());
+/// # let device = ctx.device().clone();
 /// use hdma::layout::{upload_to, UploadOptions};
 /// let grid = hdma::shapes::parse_shape("ball:12")?;
 /// let (tree, _) = hdma::tree::build(&mut hdma::backend::CpuBackend, &grid, &Default::default(), &mut |_| {})?;
 /// let opts = UploadOptions::default().with_usage(wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE);
-/// let up = upload_to(&device, &queue, &tree, &opts)?;
+/// let up = upload_to(&device, &tree, &opts)?;
 /// assert_eq!(up.buffers.level_count as usize, tree.levels.len());
 /// # Ok(()) }
 /// ```
 pub fn upload_to(
     device: &wgpu::Device,
-    queue: &wgpu::Queue,
     tree: &SphereTree,
     opts: &UploadOptions,
 ) -> Result<Uploaded> {
@@ -244,12 +244,8 @@ pub fn upload_to(
             have: max,
         });
     }
-    let int = device.push_error_scope(wgpu::ErrorFilter::Internal);
-    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-    let val = device.push_error_scope(wgpu::ErrorFilter::Validation);
     // Written through a mapping at creation: the data is there at once (no submission
     // needed) and the usages are exactly the caller's (no COPY_DST added).
-    let _ = queue;
     let make = |label: &str, bytes: &[u8]| {
         let buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -263,16 +259,13 @@ pub fn upload_to(
         buf.unmap();
         buf
     };
-    let buffers = TreeBuffers {
+    let (buffers, err) = capture(device, || TreeBuffers {
         nodes: make("hdma tree nodes", bytemuck::cast_slice(&nodes)),
         levels: make("hdma tree levels", bytemuck::cast_slice(&ranges)),
         node_count: nodes.len() as u32,
         level_count: ranges.len() as u32,
-    };
-    let ve = pollster::block_on(val.pop());
-    let oe = pollster::block_on(oom.pop());
-    let ie = pollster::block_on(int.pop());
-    if let Some(e) = oe.or(ve).or(ie) {
+    });
+    if let Some(e) = err {
         return Err(Error::from_wgpu("uploading a tree", e));
     }
     Ok(Uploaded {
@@ -288,6 +281,6 @@ pub fn upload(
     ctx: &GpuContext,
     tree: &SphereTree,
 ) -> Result<(TreeBuffers, Vec<Node>, Vec<LevelRange>)> {
-    let up = upload_to(ctx.device(), ctx.queue(), tree, &UploadOptions::default())?;
+    let up = upload_to(ctx.device(), tree, &UploadOptions::default())?;
     Ok((up.buffers, up.nodes, up.levels))
 }

@@ -82,7 +82,6 @@ fn run(
     let (tree, _) = hdma::tree::build(&mut gpu, &grid, &Default::default(), &mut |_| {})?;
     let up = upload_to(
         &device,
-        &queue,
         &tree,
         &UploadOptions::default().with_usage(wgpu::BufferUsages::VERTEX),
     )?;

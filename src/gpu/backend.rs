@@ -272,9 +272,9 @@ impl Backend for GpuBackend {
         // on the host. A CPU adapter (lavapipe) or an integrated GPU keeps its buffers in
         // host memory.
         let (host, device) = if self.rt.ctx.shares_host_memory() {
-            (4 + DEVICE_BYTES_PER_VOXEL, 0)
+            (HOST_BYTES_PER_VOXEL + DEVICE_BYTES_PER_VOXEL, 0)
         } else {
-            (4, DEVICE_BYTES_PER_VOXEL)
+            (HOST_BYTES_PER_VOXEL, DEVICE_BYTES_PER_VOXEL)
         };
         crate::limits::Need {
             backend: "gpu",
@@ -397,6 +397,9 @@ fn pack_bits(data: &[u8]) -> Vec<u32> {
     }
     words
 }
+
+/// Host bytes per finest voxel of a build on the GPU backend: the upload staging.
+pub(crate) const HOST_BYTES_PER_VOXEL: u64 = 4;
 
 /// Device bytes per finest voxel of a whole build at peak ([`GpuBackend::peak_device_bytes`]
 /// on bunny-128 and Al.100, BENCHMARKS.md), rounded up.

@@ -6,6 +6,7 @@
 //! Without a name, a discrete GPU is preferred over an integrated, virtual, then CPU one.
 use crate::error::{Error, Result};
 use crate::gpu::kernels::Kernels;
+use crate::gpu::limits::check_limits;
 use std::sync::{Arc, Mutex};
 
 /// Which adapter to open.
@@ -170,7 +171,7 @@ impl GpuContext {
                     source,
                 }
             })?;
-        Self::build(device, queue, Some(info))
+        Self::owned(device, queue, info)
     }
 
     /// Builds on a device the caller created (pass clones: `wgpu::Device` and `wgpu::Queue`
@@ -198,31 +199,19 @@ impl GpuContext {
     /// # Ok(()) }
     /// ```
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Result<Self> {
-        crate::gpu::limits::check(&device.limits())?;
-        if crate::gpu::runtime::sync::is_lost(&device) {
+        check_limits(&device.limits())?;
+        if crate::gpu::runtime::is_lost(&device) {
             return Err(Error::DeviceLost {
                 reason: "the device handed to hdma is already lost".into(),
             });
         }
-        let kernels = Kernels::new(&device)?;
-        Ok(GpuContext {
-            device,
-            queue,
-            info: None,
-            faults: Arc::new(Mutex::new(Faults::default())),
-            kernels,
-            id: next_id(),
-        })
+        Self::assemble(device, queue, None, Arc::default())
     }
 
     /// A context on a device this crate opened itself: it owns the device, so it records
     /// device loss and uncaptured errors with a callback and a handler of its own.
-    fn build(
-        device: wgpu::Device,
-        queue: wgpu::Queue,
-        info: Option<wgpu::AdapterInfo>,
-    ) -> Result<Self> {
-        crate::gpu::limits::check(&device.limits())?;
+    fn owned(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Result<Self> {
+        check_limits(&device.limits())?;
         let faults = Arc::new(Mutex::new(Faults::default()));
         let f = faults.clone();
         device.set_device_lost_callback(move |reason, msg| {
@@ -242,6 +231,16 @@ impl GpuContext {
                     .get_or_insert_with(|| crate::error::one_line(&e));
             }
         }));
+        Self::assemble(device, queue, Some(info), faults)
+    }
+
+    /// The kernels compiled on `device`, and the context around them.
+    fn assemble(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: Option<wgpu::AdapterInfo>,
+        faults: Arc<Mutex<Faults>>,
+    ) -> Result<Self> {
         let kernels = Kernels::new(&device)?;
         Ok(GpuContext {
             device,

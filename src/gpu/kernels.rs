@@ -19,6 +19,7 @@
 //! With one chunk they index the array directly. Small buffers (lists, counters, the RDMA
 //! marks) are plain bindings used by name.
 use crate::error::{Error, Result};
+use crate::gpu::runtime::capture;
 use crate::gpu::runtime::DevBuf;
 pub use crate::gpu::wgsl::{Params, RdmaHeader, RDMA_HEADER_WORDS, WORKGROUP};
 use std::collections::HashMap;
@@ -480,13 +481,6 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
     let def = k.def();
     let label = format!("{}.{} x{chunks}", def.file, def.entry);
     let src = kernel_source(def, chunks, shift);
-    let int = device.push_error_scope(wgpu::ErrorFilter::Internal);
-    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(&label),
-        source: wgpu::ShaderSource::Wgsl(src.into()),
-    });
     let mut entries = vec![wgpu::BindGroupLayoutEntry {
         binding: 0,
         visibility: wgpu::ShaderStages::COMPUTE,
@@ -516,27 +510,31 @@ fn compile(device: &wgpu::Device, k: Kernel, chunks: u32, shift: u32) -> Result<
             b += 1;
         }
     }
-    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some(&label),
-        entries: &entries,
+    let ((pipeline, layout), err) = capture(device, || {
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(&label),
+            source: wgpu::ShaderSource::Wgsl(src.into()),
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(&label),
+            entries: &entries,
+        });
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(&label),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(&label),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some(def.entry),
+            compilation_options: wgpu::PipelineCompilationOptions::default(),
+            cache: None,
+        });
+        (pipeline, layout)
     });
-    let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(&label),
-        bind_group_layouts: &[Some(&layout)],
-        immediate_size: 0,
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(&label),
-        layout: Some(&pl),
-        module: &module,
-        entry_point: Some(def.entry),
-        compilation_options: wgpu::PipelineCompilationOptions::default(),
-        cache: None,
-    });
-    let ve = pollster::block_on(scope.pop());
-    let oe = pollster::block_on(oom.pop());
-    let ie = pollster::block_on(int.pop());
-    if let Some(source) = oe.or(ve).or(ie) {
+    if let Some(source) = err {
         return Err(Error::from_wgpu(
             format!("compiling kernel {label}"),
             source,

@@ -41,10 +41,6 @@ pub fn required_features() -> wgpu::Features {
 /// Fails with [`Error::LimitsTooLow`] naming the first limit of `have` below
 /// [`required_limits`].
 pub fn check_limits(have: &wgpu::Limits) -> Result<()> {
-    check(have)
-}
-
-pub(crate) fn check(have: &wgpu::Limits) -> Result<()> {
     let need = required_limits();
     let uniform = std::mem::size_of::<crate::gpu::wgsl::Params>()
         .max(std::mem::size_of::<crate::render::RenderParams>()) as u64;
@@ -128,11 +124,12 @@ pub struct MemoryEstimate {
 /// assert!(m.gpu_device_bytes > 256 * 256 * 256 * 16);
 /// ```
 pub fn estimate_memory(dims: &[usize]) -> MemoryEstimate {
+    use crate::gpu::backend::{DEVICE_BYTES_PER_VOXEL, HOST_BYTES_PER_VOXEL};
     let voxels: u64 = dims.iter().map(|&d| d as u64).product();
-    let tight = 2;
+    let tight = crate::tree::TIGHT_HOST_BYTES_PER_VOXEL;
     MemoryEstimate {
-        gpu_host_bytes: voxels.saturating_mul(4 + tight),
-        gpu_device_bytes: voxels.saturating_mul(crate::gpu::backend::DEVICE_BYTES_PER_VOXEL),
+        gpu_host_bytes: voxels.saturating_mul(HOST_BYTES_PER_VOXEL + tight),
+        gpu_device_bytes: voxels.saturating_mul(DEVICE_BYTES_PER_VOXEL),
         cpu_host_bytes: voxels.saturating_mul(crate::backend::CPU_BYTES_PER_VOXEL + tight),
     }
 }

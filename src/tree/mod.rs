@@ -322,6 +322,10 @@ pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
     best
 }
 
+/// Host bytes per finest voxel the tight tree adds to a backend's own need, budgeted for
+/// object voxel rows (2 B), the per-voxel set (4 B) and extremes (≤ 4 B) per object voxel.
+pub(crate) const TIGHT_HOST_BYTES_PER_VOXEL: u64 = 2;
+
 /// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level (see
 /// [`build_with`] for structured progress and cancellation).
 ///
@@ -402,8 +406,7 @@ pub fn build_with<B: Backend>(
         need.host += 10;
     }
     if opts.algorithm == Algorithm::Tight {
-        // Object voxel rows (2 B), per-voxel set (4 B) and extremes (≤ 4 B) per object voxel.
-        need.host += 2;
+        need.host += TIGHT_HOST_BYTES_PER_VOXEL;
     }
     crate::limits::check_build(grid.dims(), need, backend.device_memory())?;
     rep.note(format!(

@@ -46,6 +46,26 @@ pub fn gpu_context() -> Option<Arc<GpuContext>> {
     }
 }
 
+/// A device of the test's own (a renderer's, not [`gpu_context`]'s), created with `limits`,
+/// or `None` when the GPU tests are skipped.
+pub fn own_device(limits: wgpu::Limits) -> Option<(wgpu::Device, wgpu::Queue)> {
+    gpu_context()?;
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN;
+    let instance = wgpu::Instance::new(desc);
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("adapter");
+    Some(
+        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("the test's own device"),
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .expect("device"),
+    )
+}
+
 /// A GPU backend on [`gpu_context`], or `None` when the GPU tests are skipped (the name says
 /// what a caller does with it: `let Some(mut g) = gpu_or_skip() else { return };`).
 pub fn gpu_or_skip() -> Option<GpuBackend> {
@@ -65,11 +85,18 @@ pub fn vol_file(dims: [usize; 3], voxel_bytes: usize, version: u32, body: &[u8])
 }
 pub mod brute;
 
+/// The `hdma` binary of this build. `option_env!`: the library's tests also build without the
+/// `cli` feature, where there is no binary; only the tests that run it fail then.
+pub fn hdma_exe() -> &'static str {
+    match option_env!("CARGO_BIN_EXE_hdma") {
+        Some(exe) => exe,
+        None => panic!("this test runs the hdma binary: build with the `cli` feature"),
+    }
+}
+
 /// Runs the `hdma` binary of this build with `args` and returns what it did.
 pub fn hdma(args: &[&str]) -> std::process::Output {
-    // `option_env!`: the library's tests also build without the `cli` feature (no binary).
-    let exe = option_env!("CARGO_BIN_EXE_hdma").expect("the hdma binary (feature `cli`)");
-    std::process::Command::new(exe)
+    std::process::Command::new(hdma_exe())
         .args(args)
         .output()
         .expect("run hdma")

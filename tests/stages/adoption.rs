@@ -1,7 +1,7 @@
 //! hdma as a renderer adopts it: on the renderer's own device (its error handler and
 //! device-lost callback left in place), with stated limits, recording into the renderer's
 //! encoder, building off its thread with progress and cancel, uploading without a context.
-use crate::common::{gpu_context, may_skip_gpu};
+use crate::common::{gpu_context, own_device};
 use hdma::backend::{Backend, CpuBackend};
 use hdma::gpu::{required_limits, GpuBackend, GpuContext};
 use hdma::layout::{upload_to, UploadOptions};
@@ -10,32 +10,6 @@ use hdma::tree::{build, build_with, spawn_build, BuildOptions, CancelToken, Phas
 use hdma::Error;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-
-/// The renderer's device, with the limits it asks for, or `None` when GPU tests are skipped.
-fn renderer_device(limits: wgpu::Limits) -> Option<(wgpu::Device, wgpu::Queue)> {
-    gpu_context()?;
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN;
-    let instance = wgpu::Instance::new(desc);
-    let adapter =
-        match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-        {
-            Ok(a) => a,
-            Err(e) if may_skip_gpu() => {
-                eprintln!("skipping: {e}");
-                return None;
-            }
-            Err(e) => panic!("adapter: {e}"),
-        };
-    Some(
-        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("renderer"),
-            required_limits: limits,
-            ..Default::default()
-        }))
-        .expect("device"),
-    )
-}
 
 /// Every byte of `buf` (it needs COPY_SRC), through the test's own staging buffer.
 fn read_back(device: &wgpu::Device, queue: &wgpu::Queue, buf: &wgpu::Buffer) -> Vec<u8> {
@@ -61,7 +35,7 @@ fn shape(spec: &str) -> hdma::volume::Grid {
 
 #[test]
 fn the_renderers_handlers_stay_its_own() {
-    let Some((device, queue)) = renderer_device(required_limits()) else {
+    let Some((device, queue)) = own_device(required_limits()) else {
         return;
     };
     let seen: Arc<Mutex<Vec<String>>> = Arc::default();
@@ -143,7 +117,7 @@ fn a_device_below_the_required_limits_is_refused_naming_the_limit() {
         }
         r => panic!("expected LimitsTooLow, got {r:?}"),
     }
-    let Some((device, queue)) = renderer_device(wgpu::Limits::downlevel_defaults()) else {
+    let Some((device, queue)) = own_device(wgpu::Limits::downlevel_defaults()) else {
         return;
     };
     let e = GpuContext::from_device(device, queue).unwrap_err();
@@ -156,7 +130,7 @@ fn a_device_below_the_required_limits_is_refused_naming_the_limit() {
         )
     );
     // On exactly the required limits, a build runs and matches the CPU twin.
-    let (device, queue) = renderer_device(required_limits()).unwrap();
+    let (device, queue) = own_device(required_limits()).unwrap();
     let ctx = Arc::new(GpuContext::from_device(device, queue).expect("context"));
     let mut gpu = GpuBackend::with_context(ctx).unwrap();
     let g = shape("balls:40");
@@ -362,13 +336,13 @@ fn upload_without_a_context_in_world_units_with_the_callers_usages() {
     };
     assert!(hdma::layout::flatten_in(&tree, Some(&bad)).is_err());
 
-    let Some((device, queue)) = renderer_device(required_limits()) else {
+    let Some((device, queue)) = own_device(required_limits()) else {
         return;
     };
     let opts = UploadOptions::default()
         .with_usage(wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_SRC)
         .with_world(world);
-    let up = upload_to(&device, &queue, &tree, &opts).unwrap();
+    let up = upload_to(&device, &tree, &opts).unwrap();
     assert_eq!(up.nodes, nodes);
     assert!(up
         .buffers
@@ -385,10 +359,10 @@ fn upload_without_a_context_in_world_units_with_the_callers_usages() {
 
 #[test]
 fn a_field_of_another_device_is_refused_before_anything_is_recorded() {
-    let Some((d1, q1)) = renderer_device(required_limits()) else {
+    let Some((d1, q1)) = own_device(required_limits()) else {
         return;
     };
-    let (d2, q2) = renderer_device(required_limits()).unwrap();
+    let (d2, q2) = own_device(required_limits()).unwrap();
     let seen: Arc<Mutex<Vec<String>>> = Arc::default();
     let s = seen.clone();
     d1.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
@@ -474,7 +448,7 @@ fn finishing_a_medial_axis_whose_commands_never_ran_is_an_error() {
 
 #[test]
 fn a_lost_borrowed_device_is_device_lost() {
-    let Some((device, queue)) = renderer_device(required_limits()) else {
+    let Some((device, queue)) = own_device(required_limits()) else {
         return;
     };
     let ctx = Arc::new(GpuContext::from_device(device.clone(), queue.clone()).unwrap());
@@ -541,17 +515,11 @@ fn upload_takes_exactly_the_callers_usages_and_refuses_infinite_world_units() {
         hdma::layout::flatten_in(&tree, Some(&huge)),
         Err(Error::Invalid(_))
     ));
-    let Some((device, queue)) = renderer_device(required_limits()) else {
+    let Some((device, queue)) = own_device(required_limits()) else {
         return;
     };
     let usage = wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC;
-    let up = upload_to(
-        &device,
-        &queue,
-        &tree,
-        &UploadOptions::default().with_usage(usage),
-    )
-    .unwrap();
+    let up = upload_to(&device, &tree, &UploadOptions::default().with_usage(usage)).unwrap();
     assert_eq!(up.buffers.nodes.usage(), usage);
     // Ready without any submission: copy it out and compare.
     let bytes = read_back(&device, &queue, &up.buffers.nodes);

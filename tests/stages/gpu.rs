@@ -391,18 +391,7 @@ fn user_supplied_device_works() {
     if context().is_none() {
         return;
     }
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN;
-    let instance = wgpu::Instance::new(desc);
-    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-        ..Default::default()
-    }))
-    .expect("adapter");
-    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        label: Some("user device"),
-        ..Default::default()
-    }))
-    .expect("device");
+    let (device, queue) = user_device();
     let ctx = GpuContext::from_device(device, queue).expect("context");
     let mut gpu = GpuBackend::with_context(Arc::new(ctx)).expect("backend");
     assert!(gpu.describe().contains("user"));
@@ -418,17 +407,7 @@ fn user_supplied_device_works() {
 }
 
 fn user_device() -> (wgpu::Device, wgpu::Queue) {
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN;
-    let instance = wgpu::Instance::new(desc);
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("adapter");
-    pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        label: Some("user device"),
-        ..Default::default()
-    }))
-    .expect("device")
+    crate::common::own_device(wgpu::Limits::default()).expect("a GPU context exists")
 }
 
 #[test]

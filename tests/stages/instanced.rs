@@ -62,7 +62,6 @@ fn instanced_spheres_show_the_nearest_sphere_at_every_pixel() {
         let level = level.min(tree.levels.len() - 1);
         let up = upload_to(
             &device,
-            &queue,
             &tree,
             &UploadOptions::default().with_usage(wgpu::BufferUsages::VERTEX),
         )

@@ -5,11 +5,10 @@ use std::process::Command;
 #[test]
 fn every_kernel_has_valid_spirv() {
     let dir = tempfile::tempdir().unwrap();
-    let out =
-        Command::new(option_env!("CARGO_BIN_EXE_hdma").expect("the hdma binary (feature `cli`)"))
-            .args(["shaders", "--spirv", dir.path().to_str().unwrap()])
-            .output()
-            .unwrap();
+    let out = Command::new(crate::common::hdma_exe())
+        .args(["shaders", "--spirv", dir.path().to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -48,10 +47,9 @@ fn every_kernel_has_valid_spirv() {
         }
     }
     // Existing files are not replaced without --force.
-    let again =
-        Command::new(option_env!("CARGO_BIN_EXE_hdma").expect("the hdma binary (feature `cli`)"))
-            .args(["shaders", "--spirv", dir.path().to_str().unwrap()])
-            .output()
-            .unwrap();
+    let again = Command::new(crate::common::hdma_exe())
+        .args(["shaders", "--spirv", dir.path().to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(!again.status.success());
 }

@@ -21,11 +21,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod buffers;
-pub(crate) mod sync;
+mod sync;
 use buffers::Counted;
 pub(crate) use buffers::STORAGE;
 pub use buffers::{DevBuf, MemCount, PlainBuf};
-pub(crate) use sync::{read_words, scoped, wait};
+pub(crate) use sync::{capture, is_lost, read_words, scoped, wait};
 
 /// The workgroup grid of `threads` threads: `(x, y)` with `x ≤` the device's limit.
 pub(crate) fn workgroups(ctx: &GpuContext, threads: usize) -> Result<(u32, u32)> {

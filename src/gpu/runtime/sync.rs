@@ -107,16 +107,11 @@ pub(crate) fn read_words(
 /// error, wins over `f`'s result.
 pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Result<T> {
     ctx.check_faults()?;
-    let int = ctx.device.push_error_scope(wgpu::ErrorFilter::Internal);
-    let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-    let val = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let r = f();
-    let ve = pollster::block_on(val.pop());
-    let oe = pollster::block_on(oom.pop());
-    let ie = pollster::block_on(int.pop());
+    let (r, err) = capture(&ctx.device, f);
+    let failed = err.is_some() || r.is_err();
     // A lost device explains any validation error that follows it; its callback only runs
     // when the device is polled.
-    if ve.is_some() || oe.is_some() || r.is_err() {
+    if failed {
         let _ = ctx.device.poll(wgpu::PollType::Wait {
             submission_index: None,
             timeout: Some(Duration::from_secs(5)),
@@ -125,13 +120,11 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
     ctx.check_faults()?;
     // On a borrowed device the loss callback is the caller's, and wgpu drops the "device
     // lost" errors themselves: ask the device.
-    if (ve.is_some() || oe.is_some() || ie.is_some() || r.is_err()) && is_lost(&ctx.device) {
-        let what = match (&ve, &oe, &ie, &r) {
-            (Some(e), _, _, _) | (_, Some(e), _, _) | (_, _, Some(e), _) => {
-                crate::error::one_line(e)
-            }
-            (_, _, _, Err(e)) => e.to_string(),
-            _ => String::new(),
+    if failed && is_lost(&ctx.device) {
+        let what = match (&err, &r) {
+            (Some(e), _) => crate::error::one_line(e),
+            (None, Err(e)) => e.to_string(),
+            (None, Ok(_)) => String::new(),
         };
         return Err(Error::DeviceLost {
             reason: format!(
@@ -139,16 +132,25 @@ pub(crate) fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> Result<T>) -> Resu
             ),
         });
     }
-    if let Some(source) = ie {
-        return Err(Error::from_wgpu("hdma's GPU work", source));
-    }
-    if let Some(source) = oe {
-        return Err(Error::from_wgpu("hdma's GPU work", source));
-    }
-    if let Some(source) = ve {
+    if let Some(source) = err {
         return Err(Error::from_wgpu("hdma's GPU work", source));
     }
     r
+}
+
+/// Runs `f` inside internal, out-of-memory and validation error scopes of this thread (wgpu's
+/// scopes are per thread) and returns its value with the error they caught, if any: out of
+/// memory first, then validation, then internal. Every hdma device call goes through it,
+/// so nothing of hdma's reaches a device's uncaptured-error handler.
+pub(crate) fn capture<T>(device: &wgpu::Device, f: impl FnOnce() -> T) -> (T, Option<wgpu::Error>) {
+    let int = device.push_error_scope(wgpu::ErrorFilter::Internal);
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let val = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let r = f();
+    let ve = pollster::block_on(val.pop());
+    let oe = pollster::block_on(oom.pop());
+    let ie = pollster::block_on(int.pop());
+    (r, oe.or(ve).or(ie))
 }
 
 /// Whether `device` is lost: an invalid request (a buffer both MAP_READ and MAP_WRITE) gives a
