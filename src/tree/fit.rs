@@ -12,18 +12,76 @@ pub struct Unit {
     /// The leaf ball (holds the set).
     pub ball: FBall,
     /// Voxels of the set that can be farthest from any centre: the two ends of every row it
-    /// holds (voxel coordinates, converted once: every fit reads them).
-    pub pts: Vec<[i32; 3]>,
+    /// holds (converted once: every fit reads them).
+    pub pts: Pts,
+    /// The set's bounding box (voxel coordinates, inclusive).
+    pub lo: [i64; 3],
+    /// Upper corner of the bounding box.
+    pub hi: [i64; 3],
     /// Voxel count and coordinate sums of the set (for centroids).
     pub count: u64,
     /// Sums of the voxel coordinates over the set.
     pub sum: [i64; 3],
 }
 
-/// A point's coordinates in i64.
-#[inline]
-pub(super) fn wide(p: [i32; 3]) -> [i64; 3] {
-    [p[0] as i64, p[1] as i64, p[2] as i64]
+/// Points as three coordinate arrays in 1/Q voxel, in doubles: every squared distance to a
+/// centre on the 1/Q lattice is an integer below 2^53, so exact, and the arrays let the
+/// compiler use vector instructions for the farthest-point scans that dominate the fits.
+#[derive(Default)]
+pub struct Pts {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl Pts {
+    fn push(&mut self, p: [i32; 3]) {
+        self.x.push((p[0] as i64 * Q) as f64);
+        self.y.push((p[1] as i64 * Q) as f64);
+        self.z.push((p[2] as i64 * Q) as f64);
+    }
+
+    /// The voxel coordinates of point `i`.
+    fn voxel(&self, i: usize) -> [i64; 3] {
+        [self.x[i], self.y[i], self.z[i]].map(|v| v as i64 / Q)
+    }
+
+    /// The largest squared distance (1/Q² units) from `c` to the points (−1 when none), in
+    /// four independent lanes.
+    fn max_d2(&self, c: [i64; 3]) -> i64 {
+        let c = c.map(|v| v as f64);
+        let n = self.x.len();
+        let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        let mut acc = [-1.0f64; 4];
+        let e = |k: usize| {
+            let (dx, dy, dz) = (xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]);
+            dx * dx + dy * dy + dz * dz
+        };
+        let full = n / 4 * 4;
+        for k in (0..full).step_by(4) {
+            for (l, a) in acc.iter_mut().enumerate() {
+                let v = e(k + l);
+                *a = if v > *a { v } else { *a };
+            }
+        }
+        for k in full..n {
+            let v = e(k);
+            acc[0] = if v > acc[0] { v } else { acc[0] };
+        }
+        acc.iter().fold(-1.0f64, |m, &v| if v > m { v } else { m }) as i64
+    }
+
+    /// The first point at squared distance `d2` from `c`.
+    fn first_at(&self, c: [i64; 3], d2: i64) -> usize {
+        let c = c.map(|v| v as f64);
+        let d2 = d2 as f64;
+        (0..self.x.len())
+            .find(|&k| {
+                let (dx, dy, dz) = (self.x[k] - c[0], self.y[k] - c[1], self.z[k] - c[2]);
+                dx * dx + dy * dy + dz * dz == d2
+            })
+            .expect("a point at the largest distance")
+    }
 }
 
 /// The leaf sets from each object voxel's leaf `cl` (leaf balls `balls`).
@@ -61,14 +119,21 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
         .iter()
         .map(|&ball| Unit {
             ball,
-            pts: Vec::new(),
+            pts: Pts::default(),
+            lo: [i64::MAX; 3],
+            hi: [i64::MIN; 3],
             count: 0,
             sum: [0; 3],
         })
         .collect();
     for p in parts {
         for (c, q) in p {
-            units[c as usize].pts.push(q);
+            let u = &mut units[c as usize];
+            u.pts.push(q);
+            for a in 0..3 {
+                u.lo[a] = u.lo[a].min(q[a] as i64);
+                u.hi[a] = u.hi[a].max(q[a] as i64);
+            }
         }
     }
     // Counts and sums.
@@ -116,7 +181,7 @@ struct Far<'a> {
     order: Vec<(f64, usize)>,
     /// A reference point (the set's centroid).
     m: [i64; 3],
-    pts: Vec<&'a [[i32; 3]]>,
+    pts: Vec<&'a Pts>,
     /// Each group's bounding ball: centre (1/Q voxel) and radius with a margin.
     balls: Vec<([i64; 3], f64)>,
 }
@@ -145,7 +210,7 @@ impl<'a> Far<'a> {
         Far {
             order,
             m,
-            pts: kids.iter().map(|&k| &units[k as usize].pts[..]).collect(),
+            pts: kids.iter().map(|&k| &units[k as usize].pts).collect(),
             balls: kids
                 .iter()
                 .map(|&k| {
@@ -156,41 +221,69 @@ impl<'a> Far<'a> {
         }
     }
 
-    /// The farthest voxel from `c` and its squared distance (1/Q² units). Groups come in
-    /// decreasing reach from `m`; a voxel of a group of reach `ρ` is at most `ρ + |m − c|` from
-    /// `c`, so the scan stops once that cannot beat the best.
-    fn farthest(&self, c: [i64; 3]) -> ([i64; 3], i64) {
+    /// The farthest voxel from `c` and its squared distance (1/Q² units): the first in scan
+    /// order of those at the largest distance. Groups come in decreasing reach from `m`; a
+    /// voxel of a group of reach `ρ` is at most `ρ + |m − c|` from `c`, so the scan stops once
+    /// that cannot beat the best. `lb`, a squared distance some voxel of the set is known to
+    /// reach (or −1), also skips every group that cannot reach it: the answer is the same.
+    fn farthest(&self, c: [i64; 3], lb: i64) -> ([i64; 3], i64) {
         let dm: i64 = (0..3).map(|a| (self.m[a] - c[a]).pow(2)).sum();
         let dm = (dm as f64).sqrt();
+        let lbf = lb as f64;
         let mut best = ([0i64; 3], -1i64);
         for &(reach, g) in &self.order {
             let ub = reach + dm;
-            if best.1 >= 0 && ub * ub <= best.1 as f64 {
+            if (best.1 >= 0 && ub * ub <= best.1 as f64) || ub * ub < lbf {
                 break;
             }
-            if best.1 >= 0 {
+            if best.1 >= 0 || lb >= 0 {
                 // This group's own bound: its ball's far side from `c`.
                 let (bc, br) = self.balls[g];
                 let dd: i64 = (0..3).map(|a| (bc[a] - c[a]).pow(2)).sum();
                 let u = (dd as f64).sqrt() + br;
-                if u * u <= best.1 as f64 {
+                if (best.1 >= 0 && u * u <= best.1 as f64) || u * u < lbf {
                     continue;
                 }
             }
-            for &p in self.pts[g] {
-                let p = wide(p);
-                let e = dist2(p, c);
-                if e > best.1 {
-                    best = (p, e);
-                }
+            // As a scan that keeps the first point of a larger distance: the group's first
+            // point at its largest distance, if that beats the best.
+            let e = self.pts[g].max_d2(c);
+            if e > best.1 {
+                best = (self.pts[g].voxel(self.pts[g].first_at(c, e)), e);
             }
         }
         best
     }
 }
 
-pub(super) fn max_dist2(pts: &[[i32; 3]], c: [i64; 3]) -> i64 {
-    pts.iter().map(|&v| dist2(wide(v), c)).max().unwrap_or(0)
+/// The last few distinct farthest voxels of one fit.
+#[derive(Default)]
+struct Hot(std::cell::RefCell<Vec<[i64; 3]>>);
+
+impl Hot {
+    /// The largest squared distance from `c` to them, −1 when there are none.
+    fn lb(&self, c: [i64; 3]) -> i64 {
+        self.0
+            .borrow()
+            .iter()
+            .map(|&p| dist2(p, c))
+            .max()
+            .unwrap_or(-1)
+    }
+
+    fn add(&self, p: [i64; 3]) {
+        let mut h = self.0.borrow_mut();
+        if !h.contains(&p) {
+            if h.len() == 8 {
+                h.remove(0);
+            }
+            h.push(p);
+        }
+    }
+}
+
+pub(super) fn max_dist2(pts: &Pts, c: [i64; 3]) -> i64 {
+    pts.max_d2(c).max(0)
 }
 
 /// Fits a sphere to the union of the leaf sets `kids`: the centre among a few candidates (and a
@@ -217,10 +310,11 @@ pub(super) fn fit_parent(
             s[a] += u.sum[a];
         }
     }
-    for p in far.pts.iter().copied().flatten() {
+    for &k in kids {
+        let u = &units[k as usize];
         for a in 0..3 {
-            lo[a] = lo[a].min(p[a] as i64);
-            hi[a] = hi[a].max(p[a] as i64);
+            lo[a] = lo[a].min(u.lo[a]);
+            hi[a] = hi[a].max(u.hi[a]);
         }
     }
     let mut cands = vec![start];
@@ -234,11 +328,15 @@ pub(super) fn fit_parent(
     let boxc: [i64; 3] = std::array::from_fn(|a| if a < d { (lo[a] + hi[a]) * Q / 2 } else { 0 });
     cands.push(centroid);
     cands.push(boxc);
+    // The farthest voxels found so far in this fit: lower bounds of the radius at any centre.
+    let hot = Hot::default();
     cands.push(std::array::from_fn(|a| (centroid[a] + boxc[a]) / 2));
     // Approximate minimum enclosing ball (Bădoiu–Clarkson) on the extreme voxels.
     let mut m = [boxc[0] as f64, boxc[1] as f64, boxc[2] as f64];
     for it in 1..=24 {
-        let (p, _) = far.farthest(std::array::from_fn(|a| m[a].round() as i64));
+        let c: [i64; 3] = std::array::from_fn(|a| m[a].round() as i64);
+        let (p, _) = far.farthest(c, hot.lb(c));
+        hot.add(p);
         for a in 0..d {
             m[a] += ((p[a] * Q) as f64 - m[a]) / (it as f64 + 1.0);
         }
@@ -248,12 +346,26 @@ pub(super) fn fit_parent(
     // centre; radii and the level's error stay exact.
     let rough = (((hi[0] - lo[0]).max(hi[1] - lo[1]).max(hi[2] - lo[2])) / 24).max(1);
     // Scores above `cap` (the best so far) stop early and read as u64::MAX: never chosen.
+    // The farthest voxels found so far give a lower bound of the radius at little cost, and
+    // a ball of that radius already worse than `cap` is rejected without the exact radius
+    // (the excess only grows with the radius, so the exact one would be rejected too).
     let eval = |c: [i64; 3], cap: u64| {
-        let b = FBall {
-            c,
-            r2: far.farthest(c).1,
-        };
-        (b.excess_below(obj, rough, cap).unwrap_or(u64::MAX), b)
+        let lb = hot.lb(c);
+        let mut early = None;
+        if lb >= 0 && cap < u64::MAX {
+            let b = FBall { c, r2: lb };
+            match b.excess_below(obj, rough, cap) {
+                None => return (u64::MAX, b),
+                Some(e) => early = Some((lb, e)),
+            }
+        }
+        let (p, r2) = far.farthest(c, lb);
+        hot.add(p);
+        let b = FBall { c, r2 };
+        match early {
+            Some((lb, e)) if lb == r2 => (e, b),
+            _ => (b.excess_below(obj, rough, cap).unwrap_or(u64::MAX), b),
+        }
     };
     let mut best = (u64::MAX, FBall { c: start, r2: 0 });
     for (i, &c) in cands.iter().enumerate() {

@@ -107,13 +107,43 @@ impl FBall {
         let cap = cap / w;
         let zs = if obj.d == 3 { st } else { 1 };
         let ys = if obj.d >= 2 { st } else { 1 };
+        let cx = self.c[0];
         for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
             let Some((y0, y1)) = self.y_span(obj.d, z) else {
                 continue;
             };
+            let rz = self.r2 - (Q * z - self.c[2]).pow(2);
+            // The row ends follow from the previous row's in a step or two (no square root
+            // per row); `x_span` gives the same ends.
+            let (mut a, mut b) = (cx.div_euclid(Q), cx.div_euclid(Q));
             for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
-                if let Some((x0, x1)) = self.x_span(y, z) {
-                    n += (x1 - x0 + 1) as u64 - obj.count_in_row(y, z, x0, x1);
+                let rem = rz - (Q * y - self.c[1]).pow(2);
+                if rem < 0 {
+                    continue;
+                }
+                // Upper end: the last t with Q·t ≤ cx + √rem; lower: the first with Q·t ≥ cx − √rem.
+                let up = |t: i64| Q * t - cx <= 0 || (Q * t - cx).pow(2) <= rem;
+                let down = |t: i64| Q * t - cx >= 0 || (Q * t - cx).pow(2) <= rem;
+                if up(b) {
+                    while up(b + 1) {
+                        b += 1;
+                    }
+                } else {
+                    while !up(b) {
+                        b -= 1;
+                    }
+                }
+                if down(a) {
+                    while down(a - 1) {
+                        a -= 1;
+                    }
+                } else {
+                    while !down(a) {
+                        a += 1;
+                    }
+                }
+                if a <= b {
+                    n += (b - a + 1) as u64 - obj.count_in_row(y, z, a, b);
                 }
             }
             if n > cap {
@@ -259,6 +289,61 @@ mod tests {
             }
         }
         (lat, ino)
+    }
+
+    /// The sampled excess with each row's ends from `x_span` (a square root per row).
+    fn excess_by_spans(b: &FBall, obj: &Objects, st: i64) -> u64 {
+        let mut n = 0;
+        let Some((z0, z1)) = b.z_span(obj.d) else {
+            return 0;
+        };
+        let (zs, ys) = (
+            if obj.d == 3 { st } else { 1 },
+            if obj.d >= 2 { st } else { 1 },
+        );
+        for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
+            let Some((y0, y1)) = b.y_span(obj.d, z) else {
+                continue;
+            };
+            for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
+                if let Some((x0, x1)) = b.x_span(y, z) {
+                    n += (x1 - x0 + 1) as u64 - obj.count_in_row(y, z, x0, x1);
+                }
+            }
+        }
+        n * [1, 1, st as u64, (st * st) as u64][obj.d]
+    }
+
+    #[test]
+    fn stepped_row_ends_equal_square_roots() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for d in [1usize, 2, 3] {
+            for _ in 0..200 {
+                let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..70)).collect();
+                let n: usize = dims.iter().product();
+                let data: Vec<u8> = (0..n).map(|_| rng.gen_bool(0.6) as u8).collect();
+                let obj = Objects::from_grid(&Grid::from_data(&dims, data).unwrap());
+                let mut c = [0i64; 3];
+                for a in c.iter_mut().take(d) {
+                    *a = rng.gen_range(-100..700);
+                }
+                // Tiny balls (no lattice point in some rows) up to balls past the grid.
+                let r2 = if rng.gen_bool(0.3) {
+                    rng.gen_range(0..200)
+                } else {
+                    rng.gen_range(0..400_000)
+                };
+                let b = FBall { c, r2 };
+                for st in 1..5 {
+                    assert_eq!(
+                        b.excess_sampled(&obj, st),
+                        excess_by_spans(&b, &obj, st),
+                        "{b:?} st {st}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -323,7 +323,8 @@ pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
 }
 
 /// Host bytes per finest voxel the tight tree adds to a backend's own need, budgeted for
-/// object voxel rows (2 B), the per-voxel set (4 B) and extremes (≤ 4 B) per object voxel.
+/// the object rows as bits with running counts (0.4 B), the per-voxel set (4 B) and extremes
+/// (≤ 12 B) per object voxel.
 pub(crate) const TIGHT_HOST_BYTES_PER_VOXEL: u64 = 2;
 
 /// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level (see
@@ -417,12 +418,13 @@ pub fn build_with<B: Backend>(
     let t0 = Instant::now();
     let mut st = BuildStats::default();
     let finest = backend.upload(grid)?;
-    let objects = objects::Objects::from_grid(grid);
-    let mut levels = match opts.algorithm {
-        Algorithm::Tight => {
-            tight::levels(backend, grid, &finest, &objects, opts, &mut st, &mut rep)?
+    // The object list is made after the medial axis, whose buffers are the build's peak.
+    let (mut levels, objects) = match opts.algorithm {
+        Algorithm::Tight => tight::levels(backend, grid, &finest, opts, &mut st, &mut rep)?,
+        _ => {
+            let levels = paper::levels(backend, grid, &finest, opts, &mut st, &mut rep)?;
+            (levels, objects::Objects::from_grid(grid))
         }
-        _ => paper::levels(backend, grid, &finest, opts, &mut st, &mut rep)?,
     };
     if opts.branch < 2 {
         return Err(Error::Invalid(format!(

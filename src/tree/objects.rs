@@ -1,8 +1,20 @@
 //! The object voxels of the input as a compact list, row by row (x fastest), for the passes
-//! that fit spheres to voxels and count lattice points: 2 B per object voxel plus one offset
-//! per grid row, instead of per-voxel arrays over the whole grid.
+//! that fit spheres to voxels and count lattice points: 2 B per object voxel, one offset per
+//! grid row, and the rows as bits with a running count per 64 voxels (a rank structure: 10 B
+//! per 64 grid voxels, small enough to stay in cache while spheres are counted).
 use crate::volume::Grid;
 use rayon::prelude::*;
+
+/// Set bits of every byte.
+const BITS: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = (i as u8).count_ones() as u8;
+        i += 1;
+    }
+    t
+};
 
 /// Object voxels, sorted by linear index (x fastest, then y, then z).
 pub struct Objects {
@@ -14,9 +26,14 @@ pub struct Objects {
     pub row_start: Vec<u32>,
     /// x of every object voxel.
     pub xs: Vec<u16>,
-    /// Per row, the number of object voxels left of each x (X + 1 entries a row): counts in
-    /// a row interval in O(1) for the excess of a sphere.
-    prefix: Vec<u16>,
+    /// Bytes per row: `X / 8 + 1` (the last holds the row's end, so `rank(X)` needs no test).
+    bytes: usize,
+    /// Per row, the object voxels as bits (bit `x % 8` of byte `x / 8`).
+    bits: Vec<u8>,
+    /// Per row and byte, the object voxels of the row before that byte: with `bits` and a
+    /// table of bit counts, the count of a row interval in O(1) for the excess of a sphere
+    /// (no popcount instruction needed, 3 B per 8 grid voxels).
+    before: Vec<u16>,
 }
 
 impl Objects {
@@ -42,22 +59,31 @@ impl Objects {
             xs.extend_from_slice(&r);
             row_start.push(xs.len() as u32);
         }
-        let w = dims[0] + 1;
-        let mut prefix = vec![0u16; w * rows];
-        prefix.par_chunks_mut(w).enumerate().for_each(|(r, p)| {
-            let line = &data[r * dims[0]..(r + 1) * dims[0]];
-            let mut n = 0u16;
-            for x in 0..dims[0] {
-                n += (line[x] != 0) as u16;
-                p[x + 1] = n;
-            }
-        });
+        let bytes = dims[0] / 8 + 1;
+        let mut bits = vec![0u8; bytes * rows];
+        let mut before = vec![0u16; bytes * rows];
+        bits.par_chunks_mut(bytes)
+            .zip(before.par_chunks_mut(bytes))
+            .enumerate()
+            .for_each(|(r, (b, c))| {
+                let line = &data[r * dims[0]..(r + 1) * dims[0]];
+                for (x, &v) in line.iter().enumerate() {
+                    b[x / 8] |= ((v != 0) as u8) << (x % 8);
+                }
+                let mut n = 0u16;
+                for w in 0..bytes {
+                    c[w] = n;
+                    n += b[w].count_ones() as u16;
+                }
+            });
         Objects {
             d: grid.d(),
             dims,
             row_start,
             xs,
-            prefix,
+            bytes,
+            bits,
+            before,
         }
     }
 
@@ -82,6 +108,7 @@ impl Objects {
     }
 
     /// Object voxels of row (y, z) with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0).
+    #[inline]
     pub fn count_in_row(&self, y: i64, z: i64, x0: i64, x1: i64) -> u64 {
         if y < 0 || z < 0 || y >= self.dims[1] as i64 || z >= self.dims[2] as i64 || x1 < x0 {
             return 0;
@@ -89,11 +116,19 @@ impl Objects {
         if x1 < 0 || x0 >= self.dims[0] as i64 {
             return 0;
         }
-        let w = self.dims[0] + 1;
-        let p = &self.prefix[(y as usize + self.dims[1] * z as usize) * w..][..w];
+        let at = (y as usize + self.dims[1] * z as usize) * self.bytes;
+        let (bits, before) = (
+            &self.bits[at..at + self.bytes],
+            &self.before[at..at + self.bytes],
+        );
+        // Object voxels of the row left of x (0 ≤ x ≤ X).
+        let rank = |x: usize| {
+            let (w, k) = (x / 8, x % 8);
+            before[w] as u64 + BITS[(bits[w] & ((1u8 << k) - 1)) as usize] as u64
+        };
         let a = x0.max(0) as usize;
         let b = (x1 + 1).min(self.dims[0] as i64) as usize;
-        (p[b] - p[a]) as u64
+        rank(b) - rank(a)
     }
 
     /// Linear grid index of every object voxel, in list order.

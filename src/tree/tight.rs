@@ -36,15 +36,16 @@ pub(super) fn levels<B: Backend>(
     backend: &mut B,
     grid: &Grid,
     finest: &B::Field,
-    objects: &Objects,
     opts: &BuildOptions,
     st: &mut BuildStats,
     rep: &mut Reporter,
-) -> Result<Vec<Work>> {
+) -> Result<(Vec<Work>, Objects)> {
     let d = grid.d();
     let t = Instant::now();
     let (labels, balls) = backend.medial_axis(finest, opts.border)?;
     st.medial_axis += t.elapsed();
+    let owned = Objects::from_grid(grid);
+    let objects = &owned;
     let dims = grid.dims().to_vec();
     // Every object voxel starts in the leaf set of its power label.
     let t = Instant::now();
@@ -148,7 +149,7 @@ pub(super) fn levels<B: Backend>(
     if opts.nested {
         nest(&mut levels);
     }
-    Ok(levels)
+    Ok((levels, owned))
 }
 
 /// Makes every parent hold each child sphere (G2), finest level first: each parent moves to

@@ -5,7 +5,7 @@ use super::*;
 /// so without excess of their own), dilated by the least `δ` for which `m` of them, picked
 /// greedily by the voxels they add, reach every leaf set's centre; each leaf set then goes to
 /// the seed it is nearest to in additively weighted distance `|x − c| − r`.
-pub(super) fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize) -> Vec<Vec<Node>> {
+pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) -> Vec<Vec<Node>> {
     let ids = &node.units;
     if m < 2 || ids.len() <= m {
         return Vec::new();
@@ -47,6 +47,11 @@ pub(super) fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize)
         .par_iter()
         .flat_map_iter(|p| cb.iter().map(move |(c, _)| d2f(*p, *c)))
         .collect();
+    // The same table candidate-major: a pick scans its own column contiguously.
+    let by_cand: Vec<f64> = cb
+        .par_iter()
+        .flat_map_iter(|(c, _)| pos.iter().map(move |p| d2f(*p, *c)))
+        .collect();
     let greedy = |delta: f64| -> Option<Vec<usize>> {
         let reach: Vec<f64> = cb.iter().map(|(_, r)| (r + delta).powi(2)).collect();
         let mut gain = vec![0u64; nc];
@@ -75,10 +80,12 @@ pub(super) fn cover_pieces(obj: &Objects, units: &[Unit], node: &Node, m: usize)
             if best == usize::MAX {
                 return None;
             }
-            for (i, row) in d2.chunks_exact(nc).enumerate() {
-                if !covered[i] && row[best] <= reach[best] {
+            let col = &by_cand[best * np..(best + 1) * np];
+            for i in 0..np {
+                if !covered[i] && col[i] <= reach[best] {
                     covered[i] = true;
                     left -= 1;
+                    let row = &d2[i * nc..(i + 1) * nc];
                     for j in 0..nc {
                         if row[j] <= reach[j] {
                             gain[j] -= w[i];

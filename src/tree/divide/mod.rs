@@ -10,7 +10,9 @@ use super::fit::{fit_parent, max_dist2, Unit};
 use super::lattice::{union_counts, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashMap};
+use std::hash::{Hash, Hasher};
+use std::sync::Mutex;
 
 mod cover;
 use cover::cover_pieces;
@@ -39,7 +41,7 @@ struct Node {
     searched: bool,
 }
 
-fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) -> Node {
+fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> Node {
     let d = obj.d;
     let (mut n, mut s) = (0u64, [0i64; 3]);
     for &k in &ids {
@@ -60,7 +62,9 @@ fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) ->
         // A single leaf set: its leaf ball holds it and, being inscribed, adds no excess.
         Some(b) => (b, 0),
         // The fit's own score (sampled rows on big sets): it only orders and shares out splits.
-        None => fit_parent(obj, units, &ids, start, 0, search),
+        None => units.fit(&ids, search, || {
+            fit_parent(obj, units, &ids, start, 0, search)
+        }),
     };
     Node {
         own,
@@ -70,6 +74,44 @@ fn make(obj: &Objects, units: &[Unit], ids: Vec<u32>, anc: u32, search: bool) ->
         split: None,
         tried: false,
         searched: search,
+    }
+}
+
+/// The leaf sets, and the fits made of their unions so far in this level: the ways of cutting
+/// a set and their Lloyd rounds often fit the same list of leaf sets again (12–24 % of the
+/// fits on bunny-128), and a fit depends only on the list (in order) and the search flag.
+struct Units<'a> {
+    list: &'a [Unit],
+    fits: Mutex<HashMap<(u64, bool), Vec<(Vec<u32>, FBall, u64)>>>,
+}
+
+impl std::ops::Deref for Units<'_> {
+    type Target = [Unit];
+    fn deref(&self) -> &[Unit] {
+        self.list
+    }
+}
+
+impl Units<'_> {
+    /// The fit of `ids`, made by `fit` unless made before.
+    fn fit(&self, ids: &[u32], search: bool, fit: impl FnOnce() -> (FBall, u64)) -> (FBall, u64) {
+        let mut h = std::hash::DefaultHasher::new();
+        ids.hash(&mut h);
+        let key = (h.finish(), search);
+        let lock = || self.fits.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(v) = lock().get(&key) {
+            if let Some(&(_, b, e)) = v.iter().find(|(k, _, _)| k[..] == *ids) {
+                return (b, e);
+            }
+        }
+        let (b, e) = fit();
+        lock().entry(key).or_default().push((ids.to_vec(), b, e));
+        (b, e)
+    }
+
+    /// Forgets the fits (between levels: a level's sets are not fitted again below it).
+    fn forget(&self) {
+        self.fits.lock().unwrap_or_else(|e| e.into_inner()).clear();
     }
 }
 
@@ -86,7 +128,7 @@ fn d2f(a: [f64; 3], b: [f64; 3]) -> f64 {
 /// a cheaper estimate (refitted with the search when the split is taken).
 fn split(
     obj: &Objects,
-    units: &[Unit],
+    units: &Units,
     node: &Node,
     search: bool,
 ) -> Option<Box<(Node, Node, u64)>> {
@@ -150,7 +192,7 @@ fn split(
     );
     let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
-    let pts: Vec<&[[i32; 3]]> = ids.iter().map(|&k| &units[k as usize].pts[..]).collect();
+    let pts: Vec<&super::fit::Pts> = ids.iter().map(|&k| &units[k as usize].pts).collect();
     for _ in 0..2 {
         let next: Vec<bool> = pts
             .iter()
@@ -182,7 +224,7 @@ fn split(
 }
 
 /// The two halves of a split, refitted with the pattern search where they were not.
-fn searched(obj: &Objects, units: &[Unit], a: Node, b: Node) -> (Node, Node) {
+fn searched(obj: &Objects, units: &Units, a: Node, b: Node) -> (Node, Node) {
     let fit = |n: Node| {
         if n.searched {
             n
@@ -211,7 +253,7 @@ fn priority(n: &Node, by_gain: bool) -> i64 {
 
 /// Lloyd rounds among siblings: leaf sets move to the sibling that needs to grow least to hold
 /// them, while the siblings' own excess goes down.
-fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
+fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
     if group.len() < 2 {
         return;
     }
@@ -289,14 +331,14 @@ fn refine(obj: &Objects, units: &[Unit], group: &mut [Node]) {
 
 /// Splits one set into at most `m` pieces by repeated 2-means splits, in order of
 /// [`priority`], until there are `m` or none can be split.
-fn pieces(obj: &Objects, units: &[Unit], node: Node, m: usize, by_gain: bool) -> Vec<Node> {
+fn pieces(obj: &Objects, units: &Units, node: Node, m: usize, by_gain: bool) -> Vec<Node> {
     more_pieces(obj, units, vec![node], m, by_gain)
 }
 
 /// Splits the pieces `start` further, as [`pieces`], until there are `m`.
 fn more_pieces(
     obj: &Objects,
-    units: &[Unit],
+    units: &Units,
     mut start: Vec<Node>,
     m: usize,
     by_gain: bool,
@@ -432,6 +474,10 @@ pub fn divide(
     cancelled: &(dyn Fn() -> bool + Sync),
     after: &mut dyn FnMut(usize, usize),
 ) -> Vec<Snapshot> {
+    let units = &Units {
+        list: units,
+        fits: Mutex::default(),
+    };
     let all: Vec<u32> = (0..units.len() as u32).collect();
     let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
     let mut out: Vec<Snapshot> = Vec::new();
@@ -507,6 +553,7 @@ pub fn divide(
         for (i, n) in alive.iter_mut().enumerate() {
             n.anc = i as u32;
         }
+        units.forget();
         after(out.len() - 1, alive.len());
     }
     out
