@@ -73,10 +73,53 @@ impl FBall {
         Self::span(self.c[1], rem)
     }
 
-    /// x range of row (y, z).
+    /// x range of row (y, z), by a square root (the tests' reference for [`plane_rows`](Self::plane_rows)).
+    #[cfg(test)]
     pub fn x_span(&self, y: i64, z: i64) -> Option<(i64, i64)> {
         let rem = self.r2 - (Q * y - self.c[1]).pow(2) - (Q * z - self.c[2]).pow(2);
         Self::span(self.c[0], rem)
+    }
+
+    /// Calls `f(y, x0, x1)` for every row of plane `z` (y a multiple of `ys`) that holds
+    /// lattice points of the ball, in increasing y: each row's ends stepped from the previous
+    /// row's by exact integer tests (no square root per row).
+    pub fn plane_rows(&self, d: usize, z: i64, ys: i64, mut f: impl FnMut(i64, i64, i64)) {
+        let Some((y0, y1)) = self.y_span(d, z) else {
+            return;
+        };
+        let cx = self.c[0];
+        let rz = self.r2 - (Q * z - self.c[2]).pow(2);
+        let (mut a, mut b) = (cx.div_euclid(Q), cx.div_euclid(Q));
+        for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
+            let rem = rz - (Q * y - self.c[1]).pow(2);
+            if rem < 0 {
+                continue;
+            }
+            // Upper end: the last t with Q·t ≤ cx + √rem; lower: the first with Q·t ≥ cx − √rem.
+            let up = |t: i64| Q * t - cx <= 0 || (Q * t - cx).pow(2) <= rem;
+            let down = |t: i64| Q * t - cx >= 0 || (Q * t - cx).pow(2) <= rem;
+            if up(b) {
+                while up(b + 1) {
+                    b += 1;
+                }
+            } else {
+                while !up(b) {
+                    b -= 1;
+                }
+            }
+            if down(a) {
+                while down(a - 1) {
+                    a -= 1;
+                }
+            } else {
+                while !down(a) {
+                    a += 1;
+                }
+            }
+            if a <= b {
+                f(y, a, b);
+            }
+        }
     }
 
     /// Lattice points inside the ball that are not object voxels.
@@ -107,45 +150,10 @@ impl FBall {
         let cap = cap / w;
         let zs = if obj.d == 3 { st } else { 1 };
         let ys = if obj.d >= 2 { st } else { 1 };
-        let cx = self.c[0];
         for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
-            let Some((y0, y1)) = self.y_span(obj.d, z) else {
-                continue;
-            };
-            let rz = self.r2 - (Q * z - self.c[2]).pow(2);
-            // The row ends follow from the previous row's in a step or two (no square root
-            // per row); `x_span` gives the same ends.
-            let (mut a, mut b) = (cx.div_euclid(Q), cx.div_euclid(Q));
-            for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
-                let rem = rz - (Q * y - self.c[1]).pow(2);
-                if rem < 0 {
-                    continue;
-                }
-                // Upper end: the last t with Q·t ≤ cx + √rem; lower: the first with Q·t ≥ cx − √rem.
-                let up = |t: i64| Q * t - cx <= 0 || (Q * t - cx).pow(2) <= rem;
-                let down = |t: i64| Q * t - cx >= 0 || (Q * t - cx).pow(2) <= rem;
-                if up(b) {
-                    while up(b + 1) {
-                        b += 1;
-                    }
-                } else {
-                    while !up(b) {
-                        b -= 1;
-                    }
-                }
-                if down(a) {
-                    while down(a - 1) {
-                        a -= 1;
-                    }
-                } else {
-                    while !down(a) {
-                        a += 1;
-                    }
-                }
-                if a <= b {
-                    n += (b - a + 1) as u64 - obj.count_in_row(y, z, a, b);
-                }
-            }
+            self.plane_rows(obj.d, z, ys, |y, a, b| {
+                n += (b - a + 1) as u64 - obj.count_in_row(y, z, a, b);
+            });
             if n > cap {
                 return None;
             }
@@ -178,16 +186,31 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
             let z = zmin + p as i64;
             let mut iv: Vec<(i64, i64, i64)> = Vec::new();
             for &i in ids {
-                let b = &balls[i as usize];
-                if let Some((y0, y1)) = b.y_span(obj.d, z) {
-                    for y in y0..=y1 {
-                        if let Some((x0, x1)) = b.x_span(y, z) {
-                            iv.push((y, x0, x1));
-                        }
-                    }
-                }
+                balls[i as usize].plane_rows(obj.d, z, 1, |y, x0, x1| iv.push((y, x0, x1)));
             }
-            iv.sort_unstable();
+            // By row (a counting sort: the rows are few and known), then by start in each row.
+            let Some(ylo) = iv.iter().map(|t| t.0).min() else {
+                return (0, 0);
+            };
+            let yhi = iv.iter().map(|t| t.0).max().expect("nonempty");
+            let mut start = vec![0usize; (yhi - ylo + 2) as usize];
+            for t in &iv {
+                start[(t.0 - ylo + 1) as usize] += 1;
+            }
+            for r in 1..start.len() {
+                start[r] += start[r - 1];
+            }
+            let mut at = start.clone();
+            let mut sorted = vec![(0i64, 0i64, 0i64); iv.len()];
+            for &t in &iv {
+                let r = (t.0 - ylo) as usize;
+                sorted[at[r]] = t;
+                at[r] += 1;
+            }
+            for r in 0..start.len() - 1 {
+                sorted[start[r]..start[r + 1]].sort_unstable_by_key(|t| t.1);
+            }
+            let iv = sorted;
             let (mut lat, mut inobj) = (0u64, 0u64);
             let mut k = 0;
             while k < iv.len() {
