@@ -271,7 +271,12 @@ impl Hot {
             .unwrap_or(-1)
     }
 
-    fn add(&self, p: [i64; 3]) {
+    /// Remembers `p`, the farthest voxel at squared distance `e` (none when `e` < 0: an
+    /// empty set).
+    fn add(&self, p: [i64; 3], e: i64) {
+        if e < 0 {
+            return;
+        }
         let mut h = self.0.borrow_mut();
         if !h.contains(&p) {
             if h.len() == 8 {
@@ -335,8 +340,8 @@ pub(super) fn fit_parent(
     let mut m = [boxc[0] as f64, boxc[1] as f64, boxc[2] as f64];
     for it in 1..=24 {
         let c: [i64; 3] = std::array::from_fn(|a| m[a].round() as i64);
-        let (p, _) = far.farthest(c, hot.lb(c));
-        hot.add(p);
+        let (p, e) = far.farthest(c, hot.lb(c));
+        hot.add(p, e);
         for a in 0..d {
             m[a] += ((p[a] * Q) as f64 - m[a]) / (it as f64 + 1.0);
         }
@@ -360,7 +365,7 @@ pub(super) fn fit_parent(
             }
         }
         let (p, r2) = far.farthest(c, lb);
-        hot.add(p);
+        hot.add(p, r2);
         let b = FBall { c, r2 };
         match early {
             Some((lb, e)) if lb == r2 => (e, b),
