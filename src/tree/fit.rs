@@ -46,26 +46,35 @@ impl Pts {
         [self.x[i], self.y[i], self.z[i]].map(|v| v as i64 / Q)
     }
 
+    /// The coordinate arrays cut to one length (so that indexing them needs no bounds test
+    /// in the scans) and the squared distance (1/Q² units) of point `k` from `c`: the one
+    /// expression both scans below use, so that the first one's largest value is found again
+    /// by the second.
+    #[inline(always)]
+    fn d2(&self) -> impl Fn(usize, [f64; 3]) -> f64 + '_ {
+        let n = self.x.len();
+        let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        move |k, c| {
+            let (dx, dy, dz) = (xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]);
+            dx * dx + dy * dy + dz * dz
+        }
+    }
+
     /// The largest squared distance (1/Q² units) from `c` to the points (−1 when none), in
     /// four independent lanes.
     fn max_d2(&self, c: [i64; 3]) -> i64 {
         let c = c.map(|v| v as f64);
-        let n = self.x.len();
-        let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        let (n, e) = (self.x.len(), self.d2());
         let mut acc = [-1.0f64; 4];
-        let e = |k: usize| {
-            let (dx, dy, dz) = (xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]);
-            dx * dx + dy * dy + dz * dz
-        };
         let full = n / 4 * 4;
         for k in (0..full).step_by(4) {
             for (l, a) in acc.iter_mut().enumerate() {
-                let v = e(k + l);
+                let v = e(k + l, c);
                 *a = if v > *a { v } else { *a };
             }
         }
         for k in full..n {
-            let v = e(k);
+            let v = e(k, c);
             acc[0] = if v > acc[0] { v } else { acc[0] };
         }
         acc.iter().fold(-1.0f64, |m, &v| if v > m { v } else { m }) as i64
@@ -73,13 +82,9 @@ impl Pts {
 
     /// The first point at squared distance `d2` from `c`.
     fn first_at(&self, c: [i64; 3], d2: i64) -> usize {
-        let c = c.map(|v| v as f64);
-        let d2 = d2 as f64;
+        let (c, e) = (c.map(|v| v as f64), self.d2());
         (0..self.x.len())
-            .find(|&k| {
-                let (dx, dy, dz) = (self.x[k] - c[0], self.y[k] - c[1], self.z[k] - c[2]);
-                dx * dx + dy * dy + dz * dz == d2
-            })
+            .find(|&k| e(k, c) == d2 as f64)
             .expect("a point at the largest distance")
     }
 }
@@ -129,6 +134,8 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
     for p in parts {
         for (c, q) in p {
             let u = &mut units[c as usize];
+            // The farthest-voxel scans skip a leaf set by its ball: the ball must hold it.
+            debug_assert!(dist2(q.map(|v| v as i64), u.ball.c) <= u.ball.r2);
             u.pts.push(q);
             for a in 0..3 {
                 u.lo[a] = u.lo[a].min(q[a] as i64);
@@ -233,17 +240,16 @@ impl<'a> Far<'a> {
         let mut best = ([0i64; 3], -1i64);
         for &(reach, g) in &self.order {
             let ub = reach + dm;
-            if (best.1 >= 0 && ub * ub <= best.1 as f64) || ub * ub < lbf {
+            // (Before any best, `best.1` is −1 and only `lb` can stop the scan.)
+            if ub * ub <= best.1 as f64 || ub * ub < lbf {
                 break;
             }
-            if best.1 >= 0 || lb >= 0 {
-                // This group's own bound: its ball's far side from `c`.
-                let (bc, br) = self.balls[g];
-                let dd: i64 = (0..3).map(|a| (bc[a] - c[a]).pow(2)).sum();
-                let u = (dd as f64).sqrt() + br;
-                if (best.1 >= 0 && u * u <= best.1 as f64) || u * u < lbf {
-                    continue;
-                }
+            // This group's own bound: its ball's far side from `c`.
+            let (bc, br) = self.balls[g];
+            let dd: i64 = (0..3).map(|a| (bc[a] - c[a]).pow(2)).sum();
+            let u = (dd as f64).sqrt() + br;
+            if u * u <= best.1 as f64 || u * u < lbf {
+                continue;
             }
             // As a scan that keeps the first point of a larger distance: the group's first
             // point at its largest distance, if that beats the best.
@@ -381,6 +387,9 @@ pub(super) fn fit_parent(
         if (e.0, e.1.r2) < (best.0, best.1.r2) || best.0 == u64::MAX {
             best = e;
         }
+        // Only a capped evaluation is rejected (with a ball too small to hold the set), and
+        // the first one is uncapped: a rejected ball can never be taken.
+        debug_assert!(best.0 < u64::MAX);
     }
     if search {
         let mut step = if scale == 0 {

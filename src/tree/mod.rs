@@ -323,8 +323,8 @@ pub fn block_ball_4r2(s: u64, r2: i64, d: usize) -> i64 {
 }
 
 /// Host bytes per finest voxel the tight tree adds to a backend's own need, budgeted for
-/// the object rows as bits with running counts (0.4 B), the per-voxel set (4 B) and extremes
-/// (≤ 12 B) per object voxel.
+/// the object rows as bits with running counts (0.4 B), and per object voxel its leaf set (4 B)
+/// and its share of the leaf sets' row-end points (24 B each, at most two per row of a leaf set).
 pub(crate) const TIGHT_HOST_BYTES_PER_VOXEL: u64 = 2;
 
 /// Builds a sphere-tree of `grid` with `backend`. `progress` hears one line per level (see

@@ -1,7 +1,7 @@
 //! The object voxels of the input as a compact list, row by row (x fastest), for the passes
 //! that fit spheres to voxels and count lattice points: 2 B per object voxel, one offset per
-//! grid row, and the rows as bits with a running count per 64 voxels (a rank structure: 10 B
-//! per 64 grid voxels, small enough to stay in cache while spheres are counted).
+//! grid row, and the rows as bits with a running count per byte (a rank structure: 3 B per
+//! 8 grid voxels, small enough to stay in cache while spheres are counted).
 use crate::volume::Grid;
 use rayon::prelude::*;
 
