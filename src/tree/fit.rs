@@ -2,6 +2,7 @@
 //! centroid, the box centre, their midpoint, an approximate minimum enclosing ball) and a pattern
 //! search, by the excess of the sphere's own ball; the radius is the exact largest distance to
 //! the set's voxels, so the sphere holds every one of them.
+use super::hull::may_be_vertex;
 use super::lattice::{dist2, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
@@ -11,8 +12,8 @@ use rayon::prelude::*;
 pub struct Unit {
     /// The leaf ball (holds the set).
     pub ball: FBall,
-    /// Voxels of the set that can be farthest from any centre: the two ends of every row it
-    /// holds (converted once: every fit reads them).
+    /// Voxels of the set that can be farthest from any centre: the ends of its rows that may
+    /// be corners of its convex hull, in row order (converted once: every fit reads them).
     pub pts: Pts,
     /// The set's bounding box (voxel coordinates, inclusive).
     pub lo: [i64; 3],
@@ -131,18 +132,32 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
             sum: [0; 3],
         })
         .collect();
+    let mut ends: Vec<Vec<[i32; 3]>> = vec![Vec::new(); n];
     for p in parts {
         for (c, q) in p {
             let u = &mut units[c as usize];
             // The farthest-voxel scans skip a leaf set by its ball: the ball must hold it.
             debug_assert!(dist2(q.map(|v| v as i64), u.ball.c) <= u.ball.r2);
-            u.pts.push(q);
+            ends[c as usize].push(q);
             for a in 0..3 {
                 u.lo[a] = u.lo[a].min(q[a] as i64);
                 u.hi[a] = u.hi[a].max(q[a] as i64);
             }
         }
     }
+    // Only the row ends that may be corners of the set's hull can be farthest from a centre;
+    // kept in their order, so a scan finds the same first farthest voxel.
+    units
+        .par_iter_mut()
+        .zip(ends.into_par_iter())
+        .for_each(|(u, e)| {
+            let keep = may_be_vertex(&e);
+            for (q, k) in e.into_iter().zip(keep) {
+                if k {
+                    u.pts.push(q);
+                }
+            }
+        });
     // Counts and sums.
     let sums = obj
         .chunks()

@@ -14,6 +14,7 @@
 mod budget;
 mod divide;
 pub(crate) mod fit;
+mod hull;
 pub(crate) mod lattice;
 mod link;
 pub(crate) mod objects;
