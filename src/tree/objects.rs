@@ -1,6 +1,6 @@
 //! The object voxels of the input as a compact list, row by row (x fastest), for the passes
 //! that fit spheres to voxels and count lattice points: 2 B per object voxel, one offset per
-//! grid row, and the rows as bits with a running count per byte (a rank structure: 3 B per
+//! grid row, and the rows as bits with a running count per byte (a rank structure: 4 B per
 //! 8 grid voxels, small enough to stay in cache while spheres are counted).
 use crate::volume::Grid;
 use rayon::prelude::*;
@@ -28,12 +28,11 @@ pub struct Objects {
     pub xs: Vec<u16>,
     /// Bytes per row: `X / 8 + 1` (the last holds the row's end, so `rank(X)` needs no test).
     bytes: usize,
-    /// Per row, the object voxels as bits (bit `x % 8` of byte `x / 8`).
-    bits: Vec<u8>,
-    /// Per row and byte, the object voxels of the row before that byte: with `bits` and a
-    /// table of bit counts, the count of a row interval in O(1) for the excess of a sphere
-    /// (no popcount instruction needed, 3 B per 8 grid voxels).
-    before: Vec<u16>,
+    /// Per row and 8 grid voxels: the row's object voxels before them (high 24 bits) and
+    /// theirs as bits (low 8 bits, bit `x % 8` for voxel `x`). With a table of bit counts,
+    /// the count of a row interval is two look-ups, each of one word (no popcount
+    /// instruction needed; the excess of every candidate sphere counts hundreds of rows).
+    rank: Vec<u32>,
 }
 
 impl Objects {
@@ -60,30 +59,26 @@ impl Objects {
             row_start.push(xs.len() as u32);
         }
         let bytes = dims[0] / 8 + 1;
-        let mut bits = vec![0u8; bytes * rows];
-        let mut before = vec![0u16; bytes * rows];
-        bits.par_chunks_mut(bytes)
-            .zip(before.par_chunks_mut(bytes))
-            .enumerate()
-            .for_each(|(r, (b, c))| {
-                let line = &data[r * dims[0]..(r + 1) * dims[0]];
-                for (x, &v) in line.iter().enumerate() {
-                    b[x / 8] |= ((v != 0) as u8) << (x % 8);
-                }
-                let mut n = 0u16;
-                for w in 0..bytes {
-                    c[w] = n;
-                    n += b[w].count_ones() as u16;
-                }
-            });
+        let mut rank = vec![0u32; bytes * rows];
+        rank.par_chunks_mut(bytes).enumerate().for_each(|(r, c)| {
+            let line = &data[r * dims[0]..(r + 1) * dims[0]];
+            for (x, &v) in line.iter().enumerate() {
+                c[x / 8] |= ((v != 0) as u32) << (x % 8);
+            }
+            let mut n = 0u32;
+            for w in c.iter_mut() {
+                let b = *w;
+                *w |= n << 8;
+                n += b.count_ones();
+            }
+        });
         Objects {
             d: grid.d(),
             dims,
             row_start,
             xs,
             bytes,
-            bits,
-            before,
+            rank,
         }
     }
 
@@ -117,14 +112,11 @@ impl Objects {
             return 0;
         }
         let at = (y as usize + self.dims[1] * z as usize) * self.bytes;
-        let (bits, before) = (
-            &self.bits[at..at + self.bytes],
-            &self.before[at..at + self.bytes],
-        );
+        let words = &self.rank[at..at + self.bytes];
         // Object voxels of the row left of x (0 ≤ x ≤ X).
         let rank = |x: usize| {
-            let (w, k) = (x / 8, x % 8);
-            before[w] as u64 + BITS[(bits[w] & ((1u8 << k) - 1)) as usize] as u64
+            let (e, k) = (words[x / 8], x % 8);
+            (e >> 8) as u64 + BITS[(e as u8 & ((1u8 << k) - 1)) as usize] as u64
         };
         let a = x0.max(0) as usize;
         let b = (x1 + 1).min(self.dims[0] as i64) as usize;
