@@ -1,6 +1,16 @@
 //! Cutting a set into pieces seeded by a greedy cover of dilated leaf balls.
 use super::*;
 
+/// One candidate's sample points, nearest first.
+struct Near {
+    /// Squared distances, ascending.
+    d2: Vec<f64>,
+    /// The points, in that order.
+    idx: Vec<u32>,
+    /// `sum[k]`: the weight of the first `k`.
+    sum: Vec<u64>,
+}
+
 /// Cuts a set into at most `m` pieces seeded by a greedy cover: the leaf balls (inscribed,
 /// so without excess of their own), dilated by the least `δ` for which `m` of them, picked
 /// greedily by the voxels they add, reach every leaf set's centre; each leaf set then goes to
@@ -38,30 +48,48 @@ pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) 
         cand.extend(rest);
     }
     let cb: Vec<([f64; 3], f64)> = cand.iter().map(|&k| ball(k)).collect();
-    // Squared distances from every candidate to every sample point, once: each greedy run
-    // then only compares them (lazy gains: a point covered is taken off every candidate's
-    // gain, so a run costs one pass over the table instead of one per pick).
     let (np, nc) = (pos.len(), cb.len());
-    // Point-major: row i holds point i's squared distance to every candidate.
-    let d2: Vec<f64> = pos
+    // Each candidate's sample points by squared distance, with running sums of
+    // their weights: the points a dilated ball reaches are a prefix, its gain one look-up.
+    let near: Vec<Near> = cb
         .par_iter()
-        .flat_map_iter(|p| cb.iter().map(move |(c, _)| d2f(*p, *c)))
-        .collect();
-    // The same table candidate-major: a pick scans its own column contiguously.
-    let by_cand: Vec<f64> = cb
-        .par_iter()
-        .flat_map_iter(|(c, _)| pos.iter().map(move |p| d2f(*p, *c)))
-        .collect();
-    let greedy = |delta: f64| -> Option<Vec<usize>> {
-        let reach: Vec<f64> = cb.iter().map(|(_, r)| (r + delta).powi(2)).collect();
-        let mut gain = vec![0u64; nc];
-        for (i, row) in d2.chunks_exact(nc).enumerate() {
-            for j in 0..nc {
-                if row[j] <= reach[j] {
-                    gain[j] += w[i];
-                }
+        .map(|(c, _)| {
+            // (A square's bits order like its value; the order among equal distances does not
+            // matter: every use takes all the points up to a distance.)
+            let mut by: Vec<(u64, u32)> = pos
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (d2f(*p, *c).to_bits(), i as u32))
+                .collect();
+            by.sort_unstable_by_key(|t| t.0);
+            let mut sum = Vec::with_capacity(np + 1);
+            sum.push(0u64);
+            for &(_, i) in &by {
+                sum.push(sum.last().expect("one") + w[i as usize]);
             }
-        }
+            Near {
+                d2: by.iter().map(|t| f64::from_bits(t.0)).collect(),
+                idx: by.iter().map(|t| t.1).collect(),
+                sum,
+            }
+        })
+        .collect();
+    // Greedy: the first candidate (lowest index) of the largest weight of uncovered points in
+    // reach, until every point is covered (`None` past `m` picks, or when only weightless
+    // points are left). Gains only fall as points get covered, so a candidate's gain is
+    // recounted only when it comes to the top of the heap (lazy greedy: the same picks).
+    let greedy = |delta: f64| -> Option<Vec<usize>> {
+        let reach: Vec<usize> = near
+            .iter()
+            .zip(&cb)
+            .map(|(n, (_, r))| {
+                let rr = (r + delta).powi(2);
+                n.d2.partition_point(|&x| x <= rr)
+            })
+            .collect();
+        let mut heap: BinaryHeap<(u64, std::cmp::Reverse<usize>, usize)> = (0..nc)
+            .map(|j| (near[j].sum[reach[j]], std::cmp::Reverse(j), 0))
+            .collect();
         let mut covered = vec![false; np];
         let mut left = np;
         let mut picks = Vec::new();
@@ -69,28 +97,26 @@ pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) 
             if picks.len() == m {
                 return None;
             }
-            // The first candidate of the largest gain.
-            let (mut best, mut bw) = (usize::MAX, 0u64);
-            for (j, &g) in gain.iter().enumerate() {
-                if g > bw {
-                    bw = g;
-                    best = j;
+            let best = loop {
+                let (g, std::cmp::Reverse(j), at) = heap.pop()?;
+                if g == 0 {
+                    return None;
                 }
-            }
-            if best == usize::MAX {
-                return None;
-            }
-            let col = &by_cand[best * np..(best + 1) * np];
-            for i in 0..np {
-                if !covered[i] && col[i] <= reach[best] {
-                    covered[i] = true;
+                if at == picks.len() {
+                    break j;
+                }
+                let n = &near[j];
+                let fresh: u64 = n.idx[..reach[j]]
+                    .iter()
+                    .filter(|&&i| !covered[i as usize])
+                    .map(|&i| w[i as usize])
+                    .sum();
+                heap.push((fresh, std::cmp::Reverse(j), picks.len()));
+            };
+            for &i in &near[best].idx[..reach[best]] {
+                if !covered[i as usize] {
+                    covered[i as usize] = true;
                     left -= 1;
-                    let row = &d2[i * nc..(i + 1) * nc];
-                    for j in 0..nc {
-                        if row[j] <= reach[j] {
-                            gain[j] -= w[i];
-                        }
-                    }
                 }
             }
             picks.push(best);
