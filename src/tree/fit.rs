@@ -6,6 +6,8 @@ use super::hull::may_be_vertex;
 use super::lattice::{dist2, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::Mutex;
 
 /// A leaf set (the voxels of one leaf's power label): its leaf ball and the voxels that can be
 /// farthest from a centre.
@@ -312,6 +314,55 @@ pub(super) fn max_dist2(pts: &Pts, c: [i64; 3]) -> i64 {
     pts.max_d2(c).max(0)
 }
 
+/// The scored counts of the candidate balls of one level: the ways of cutting a set and
+/// their Lloyd rounds fit overlapping sets, whose searches score the same balls again (about
+/// one count in six on bunny-128). A count stopped early is kept as a lower bound.
+#[derive(Default)]
+pub struct Counts {
+    shards: [Mutex<HashMap<([i32; 3], i64, i64), Count>>; 16],
+}
+
+#[derive(Clone, Copy)]
+enum Count {
+    /// The count.
+    Exact(u64),
+    /// Above this bound (a count stopped early).
+    Above(u64),
+}
+
+impl Counts {
+    /// [`FBall::excess_below`] of `b` with stride `st` and bound `cap`: the same answer, from
+    /// an earlier count of the same ball where it decides.
+    fn excess_below(&self, obj: &Objects, b: FBall, st: i64, cap: u64) -> Option<u64> {
+        let key = (b.c.map(|v| v as i32), b.r2, st);
+        let h = (b.c[0] ^ b.c[1].rotate_left(21) ^ b.c[2].rotate_left(42) ^ b.r2) as u64;
+        let shard = &self.shards[(h.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 60) as usize];
+        let lock = || shard.lock().unwrap_or_else(|e| e.into_inner());
+        // (A count above `cap` stops early, so the one bound known is kept.)
+        let known = lock().get(&key).copied();
+        let floor = match known {
+            Some(Count::Exact(v)) => return (v <= cap).then_some(v),
+            Some(Count::Above(l)) if cap <= l => return None,
+            Some(Count::Above(l)) => l,
+            None => 0,
+        };
+        let r = b.excess_below(obj, st, cap);
+        let entry = match r {
+            Some(v) => Count::Exact(v),
+            None => Count::Above(cap.max(floor)),
+        };
+        lock().insert(key, entry);
+        r
+    }
+
+    /// Forgets the counts (between levels).
+    pub fn clear(&self) {
+        for s in &self.shards {
+            s.lock().unwrap_or_else(|e| e.into_inner()).clear();
+        }
+    }
+}
+
 /// Fits a sphere to the union of the leaf sets `kids`: the centre among a few candidates (and a
 /// pattern search when `search`, first step `Q·scale`, or an eighth of the set's box when
 /// `scale` is 0) with the least excess of its own ball; the radius is the exact largest
@@ -320,6 +371,7 @@ pub(super) fn max_dist2(pts: &Pts, c: [i64; 3]) -> i64 {
 pub(super) fn fit_parent(
     obj: &Objects,
     units: &[Unit],
+    counts: &Counts,
     kids: &[u32],
     start: [i64; 3],
     scale: u64,
@@ -380,7 +432,7 @@ pub(super) fn fit_parent(
         let mut early = None;
         if lb >= 0 && cap < u64::MAX {
             let b = FBall { c, r2: lb };
-            match b.excess_below(obj, rough, cap) {
+            match counts.excess_below(obj, b, rough, cap) {
                 None => return (u64::MAX, b),
                 Some(e) => early = Some((lb, e)),
             }
@@ -390,7 +442,10 @@ pub(super) fn fit_parent(
         let b = FBall { c, r2 };
         match early {
             Some((lb, e)) if lb == r2 => (e, b),
-            _ => (b.excess_below(obj, rough, cap).unwrap_or(u64::MAX), b),
+            _ => (
+                counts.excess_below(obj, b, rough, cap).unwrap_or(u64::MAX),
+                b,
+            ),
         }
     };
     let mut best = (u64::MAX, FBall { c: start, r2: 0 });

@@ -151,9 +151,12 @@ impl FBall {
         let zs = if obj.d == 3 { st } else { 1 };
         let ys = if obj.d >= 2 { st } else { 1 };
         for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
-            self.plane_rows(obj.d, z, ys, |y, a, b| {
-                n += (b - a + 1) as u64 - obj.count_in_row(y, z, a, b);
-            });
+            match obj.plane(z) {
+                Some(p) => self.plane_rows(obj.d, z, ys, |y, a, b| {
+                    n += (b - a + 1) as u64 - p.count(y, a, b);
+                }),
+                None => self.plane_rows(obj.d, z, ys, |_, a, b| n += (b - a + 1) as u64),
+            }
             if n > cap {
                 return None;
             }

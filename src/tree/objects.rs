@@ -123,6 +123,23 @@ impl Objects {
         rank(b) - rank(a)
     }
 
+    /// The rank words of plane `z` (`None` outside the grid), for counting many rows of one
+    /// plane with the plane's checks made once.
+    #[inline]
+    pub fn plane(&self, z: i64) -> Option<Plane<'_>> {
+        if z < 0 || z >= self.dims[2] as i64 {
+            return None;
+        }
+        let per = self.dims[1] * self.bytes;
+        let at = z as usize * per;
+        Some(Plane {
+            words: &self.rank[at..at + per],
+            bytes: self.bytes,
+            y_len: self.dims[1] as i64,
+            x_len: self.dims[0] as i64,
+        })
+    }
+
     /// Linear grid index of every object voxel, in list order.
     pub fn linear_indices(&self) -> Vec<u32> {
         let mut out = Vec::with_capacity(self.len());
@@ -149,5 +166,33 @@ impl Objects {
             out.push(start..self.rows());
         }
         out
+    }
+}
+
+/// One plane of [`Objects`]' rank words.
+pub struct Plane<'a> {
+    words: &'a [u32],
+    bytes: usize,
+    y_len: i64,
+    x_len: i64,
+}
+
+impl Plane<'_> {
+    /// Object voxels of row `y` with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0), as
+    /// [`Objects::count_in_row`].
+    #[inline(always)]
+    pub fn count(&self, y: i64, x0: i64, x1: i64) -> u64 {
+        let a = x0.max(0);
+        let b = (x1 + 1).min(self.x_len);
+        if y < 0 || y >= self.y_len || a >= b {
+            return 0;
+        }
+        let at = y as usize * self.bytes;
+        let words = &self.words[at..at + self.bytes];
+        let rank = |x: usize| {
+            let (e, k) = (words[x / 8], x % 8);
+            (e >> 8) as u64 + BITS[(e as u8 & ((1u8 << k) - 1)) as usize] as u64
+        };
+        rank(b as usize) - rank(a as usize)
     }
 }

@@ -6,7 +6,7 @@
 //! sets may move between siblings (Lloyd rounds). Every level's sets are unions of the finer
 //! level's sets, so each voxel's chain of spheres contains it (G2p), and each sphere is fitted
 //! to its own voxels (G1).
-use super::fit::{fit_parent, max_dist2, Unit};
+use super::fit::{fit_parent, max_dist2, Counts, Unit};
 use super::lattice::{union_counts, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
@@ -63,7 +63,7 @@ fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> 
         Some(b) => (b, 0),
         // The fit's own score (sampled rows on big sets): it only orders and shares out splits.
         None => units.fit(&ids, search, || {
-            fit_parent(obj, units, &ids, start, 0, search)
+            fit_parent(obj, units, &units.counts, &ids, start, 0, search)
         }),
     };
     Node {
@@ -82,6 +82,8 @@ fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> 
 /// fits on bunny-128), and a fit depends only on the list (in order) and the search flag.
 struct Units<'a> {
     list: &'a [Unit],
+    /// The counts of the candidate balls scored in this level.
+    counts: Counts,
     fits: Mutex<HashMap<(u64, bool), Vec<(Vec<u32>, FBall, u64)>>>,
 }
 
@@ -112,6 +114,7 @@ impl Units<'_> {
     /// Forgets the fits (between levels: a level's sets are not fitted again below it).
     fn forget(&self) {
         self.fits.lock().unwrap_or_else(|e| e.into_inner()).clear();
+        self.counts.clear();
     }
 }
 
@@ -476,6 +479,7 @@ pub fn divide(
 ) -> Vec<Snapshot> {
     let units = &Units {
         list: units,
+        counts: Counts::default(),
         fits: Mutex::default(),
     };
     let all: Vec<u32> = (0..units.len() as u32).collect();
