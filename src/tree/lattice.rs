@@ -173,73 +173,110 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
     };
     let zmax = spans.iter().flatten().map(|s| s.1).max().expect("nonempty");
     let planes = (zmax - zmin + 1) as usize;
-    // Balls by plane.
-    let mut by_plane: Vec<Vec<u32>> = vec![Vec::new(); planes];
+    // Balls by plane, as one list with an offset per plane.
+    let mut at = vec![0usize; planes + 1];
+    for &(a, b) in spans.iter().flatten() {
+        for z in a..=b {
+            at[(z - zmin) as usize + 1] += 1;
+        }
+    }
+    for p in 0..planes {
+        at[p + 1] += at[p];
+    }
+    let total = at[planes];
+    let mut fill = at.clone();
+    let mut by_plane = vec![0u32; total];
     for (i, s) in spans.iter().enumerate() {
         if let Some((a, b)) = *s {
             for z in a..=b {
-                by_plane[(z - zmin) as usize].push(i as u32);
+                let p = (z - zmin) as usize;
+                by_plane[fill[p]] = i as u32;
+                fill[p] += 1;
             }
         }
     }
-    by_plane
-        .par_iter()
-        .enumerate()
-        .map(|(p, ids)| {
+    (0..planes)
+        .into_par_iter()
+        .map_init(Plane::default, |sc, p| {
             let z = zmin + p as i64;
-            let mut iv: Vec<(i64, i64, i64)> = Vec::new();
-            for &i in ids {
-                balls[i as usize].plane_rows(obj.d, z, 1, |y, x0, x1| iv.push((y, x0, x1)));
-            }
-            // By row (a counting sort: the rows are few and known), then by start in each row.
-            let Some(ylo) = iv.iter().map(|t| t.0).min() else {
-                return (0, 0);
-            };
-            let yhi = iv.iter().map(|t| t.0).max().expect("nonempty");
-            let mut start = vec![0usize; (yhi - ylo + 2) as usize];
-            for t in &iv {
-                start[(t.0 - ylo + 1) as usize] += 1;
-            }
-            for r in 1..start.len() {
-                start[r] += start[r - 1];
-            }
-            let mut at = start.clone();
-            let mut sorted = vec![(0i64, 0i64, 0i64); iv.len()];
-            for &t in &iv {
-                let r = (t.0 - ylo) as usize;
-                sorted[at[r]] = t;
-                at[r] += 1;
-            }
-            for r in 0..start.len() - 1 {
-                sorted[start[r]..start[r + 1]].sort_unstable_by_key(|t| t.1);
-            }
-            let iv = sorted;
-            let (mut lat, mut inobj) = (0u64, 0u64);
-            let mut k = 0;
-            while k < iv.len() {
-                let y = iv[k].0;
-                let (mut a, mut b) = (iv[k].1, iv[k].2);
-                k += 1;
-                loop {
-                    if k < iv.len() && iv[k].0 == y && iv[k].1 <= b + 1 {
-                        b = b.max(iv[k].2);
-                        k += 1;
-                        continue;
-                    }
-                    lat += (b - a + 1) as u64;
-                    inobj += obj.count_in_row(y, z, a, b);
-                    if k < iv.len() && iv[k].0 == y {
-                        a = iv[k].1;
-                        b = iv[k].2;
-                        k += 1;
-                        continue;
-                    }
-                    break;
-                }
-            }
-            (lat, inobj)
+            sc.count(obj, balls, &by_plane[at[p]..at[p + 1]], z)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// Scratch of [`union_counts`] for one plane, kept from plane to plane.
+#[derive(Default)]
+struct Plane {
+    iv: Vec<(i64, i64, i64)>,
+    start: Vec<usize>,
+    put: Vec<usize>,
+    sorted: Vec<(i64, i64, i64)>,
+}
+
+impl Plane {
+    /// `(lattice points, object voxels)` of plane `z` inside the union of the balls `ids`.
+    fn count(&mut self, obj: &Objects, balls: &[FBall], ids: &[u32], z: i64) -> (u64, u64) {
+        let iv = &mut self.iv;
+        iv.clear();
+        for &i in ids {
+            balls[i as usize].plane_rows(obj.d, z, 1, |y, x0, x1| iv.push((y, x0, x1)));
+        }
+        // By row (a counting sort: the rows are few and known), then by start in each row.
+        let Some(ylo) = iv.iter().map(|t| t.0).min() else {
+            return (0, 0);
+        };
+        let yhi = iv.iter().map(|t| t.0).max().expect("nonempty");
+        let start = &mut self.start;
+        start.clear();
+        start.resize((yhi - ylo + 2) as usize, 0);
+        for t in iv.iter() {
+            start[(t.0 - ylo + 1) as usize] += 1;
+        }
+        for r in 1..start.len() {
+            start[r] += start[r - 1];
+        }
+        let put = &mut self.put;
+        put.clear();
+        put.extend_from_slice(start);
+        let sorted = &mut self.sorted;
+        sorted.clear();
+        sorted.resize(iv.len(), (0, 0, 0));
+        for &t in iv.iter() {
+            let r = (t.0 - ylo) as usize;
+            sorted[put[r]] = t;
+            put[r] += 1;
+        }
+        for r in 0..start.len() - 1 {
+            if start[r + 1] - start[r] > 1 {
+                sorted[start[r]..start[r + 1]].sort_unstable_by_key(|t| t.1);
+            }
+        }
+        let iv = &*sorted;
+        let (mut lat, mut inobj) = (0u64, 0u64);
+        let mut k = 0;
+        while k < iv.len() {
+            let y = iv[k].0;
+            let (mut a, mut b) = (iv[k].1, iv[k].2);
+            k += 1;
+            loop {
+                if k < iv.len() && iv[k].0 == y && iv[k].1 <= b + 1 {
+                    b = b.max(iv[k].2);
+                    k += 1;
+                    continue;
+                }
+                lat += (b - a + 1) as u64;
+                inobj += obj.count_in_row(y, z, a, b);
+                if k < iv.len() && iv[k].0 == y {
+                    a = iv[k].1;
+                    b = iv[k].2;
+                    k += 1;
+                    continue;
+                }
+                break;
+            }
+        }
+        (lat, inobj)
+    }
 }
 
 /// The smallest f64 radius whose square is at least `r2 / Q²`, exactly (so every lattice point
