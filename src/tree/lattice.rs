@@ -204,6 +204,61 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
+/// [`union_counts`] of two balls (every split scores its pair of halves): the rows of both
+/// walked side by side, plane by plane, without sorting.
+pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
+    let (sa, sb) = (a.z_span(obj.d), b.z_span(obj.d));
+    let (z0, z1) = match (sa, sb) {
+        (None, None) => return (0, 0),
+        (Some(s), None) | (None, Some(s)) => s,
+        (Some(s), Some(t)) => (s.0.min(t.0), s.1.max(t.1)),
+    };
+    let plane = |rows: &mut Vec<(i64, i64, i64)>, z: i64| {
+        rows.clear();
+        a.plane_rows(obj.d, z, 1, |y, x0, x1| rows.push((y, x0, x1)));
+        let (mut lat, mut inobj) = (0u64, 0u64);
+        let mut add = |y: i64, x0: i64, x1: i64| {
+            lat += (x1 - x0 + 1) as u64;
+            inobj += obj.count_in_row(y, z, x0, x1);
+        };
+        let mut k = 0;
+        b.plane_rows(obj.d, z, 1, |y, x0, x1| {
+            while k < rows.len() && rows[k].0 < y {
+                add(rows[k].0, rows[k].1, rows[k].2);
+                k += 1;
+            }
+            if k < rows.len() && rows[k].0 == y {
+                let (_, u0, u1) = rows[k];
+                k += 1;
+                // Overlapping or touching: one interval; apart: two.
+                if x0 <= u1 + 1 && u0 <= x1 + 1 {
+                    add(y, x0.min(u0), x1.max(u1));
+                } else {
+                    add(y, x0, x1);
+                    add(y, u0, u1);
+                }
+            } else {
+                add(y, x0, x1);
+            }
+        });
+        for &(y, x0, x1) in &rows[k..] {
+            add(y, x0, x1);
+        }
+        (lat, inobj)
+    };
+    let sum = |x: (u64, u64), y: (u64, u64)| (x.0 + y.0, x.1 + y.1);
+    // Big pairs plane by plane on the threads; small ones (most) on this one.
+    if z1 - z0 >= 32 {
+        (z0..=z1)
+            .into_par_iter()
+            .map_init(Vec::new, |rows, z| plane(rows, z))
+            .reduce(|| (0, 0), sum)
+    } else {
+        let mut rows = Vec::new();
+        (z0..=z1).map(|z| plane(&mut rows, z)).fold((0, 0), sum)
+    }
+}
+
 /// Scratch of [`union_counts`] for one plane, kept from plane to plane.
 #[derive(Default)]
 struct Plane {
@@ -414,7 +469,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         for d in [2usize, 3] {
-            for _ in 0..30 {
+            for _ in 0..120 {
                 let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..12)).collect();
                 let n: usize = dims.iter().product();
                 let data: Vec<u8> = (0..n).map(|_| rng.gen_bool(0.5) as u8).collect();
@@ -433,6 +488,10 @@ mod tests {
                     })
                     .collect();
                 assert_eq!(union_counts(&obj, &balls), brute(&g, &balls, d));
+                if balls.len() >= 2 {
+                    let pair = [balls[0], balls[1]];
+                    assert_eq!(pair_counts(&obj, pair[0], pair[1]), brute(&g, &pair, d));
+                }
                 let one = balls[0];
                 let (l, o) = brute(&g, &[one], d);
                 assert_eq!(one.excess(&obj), l - o);

@@ -7,7 +7,7 @@
 //! level's sets, so each voxel's chain of spheres contains it (G2p), and each sphere is fitted
 //! to its own voxels (G1).
 use super::fit::{fit_parent, max_dist2, Counts, Unit};
-use super::lattice::{union_counts, FBall, Q};
+use super::lattice::{pair_counts, union_counts, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
 use std::collections::{BinaryHeap, HashMap};
@@ -240,7 +240,10 @@ fn searched(obj: &Objects, units: &Units, a: Node, b: Node) -> (Node, Node) {
 
 /// Lattice points outside the object in the union of some spheres.
 fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
-    let (lat, inobj) = union_counts(obj, balls);
+    let (lat, inobj) = match *balls {
+        [a, b] => pair_counts(obj, a, b),
+        _ => union_counts(obj, balls),
+    };
     lat - inobj
 }
 
