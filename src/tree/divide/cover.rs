@@ -54,22 +54,34 @@ pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) 
     let near: Vec<Near> = cb
         .par_iter()
         .map(|(c, _)| {
-            // (A square's bits order like its value; the order among equal distances does not
-            // matter: every use takes all the points up to a distance.)
-            let mut by: Vec<(u64, u32)> = pos
+            // A square's bits order like its value. Sorted as one word each (the bits with
+            // their low 12 replaced by the point, at most 4096), then put in exact order by an
+            // insertion pass (only near-equal distances can be out of order). The order among
+            // equal distances does not matter: every use takes all the points up to a distance.
+            debug_assert!(np <= 4096);
+            let d2: Vec<f64> = pos.iter().map(|p| d2f(*p, *c)).collect();
+            let mut keys: Vec<u64> = d2
                 .iter()
                 .enumerate()
-                .map(|(i, p)| (d2f(*p, *c).to_bits(), i as u32))
+                .map(|(i, v)| (v.to_bits() & !0xfff) | i as u64)
                 .collect();
-            by.sort_unstable_by_key(|t| t.0);
+            keys.sort_unstable();
+            let mut idx: Vec<u32> = keys.iter().map(|&k| (k & 0xfff) as u32).collect();
+            for j in 1..idx.len() {
+                let mut k = j;
+                while k > 0 && d2[idx[k - 1] as usize] > d2[idx[k] as usize] {
+                    idx.swap(k - 1, k);
+                    k -= 1;
+                }
+            }
             let mut sum = Vec::with_capacity(np + 1);
             sum.push(0u64);
-            for &(_, i) in &by {
+            for &i in &idx {
                 sum.push(sum.last().expect("one") + w[i as usize]);
             }
             Near {
-                d2: by.iter().map(|t| f64::from_bits(t.0)).collect(),
-                idx: by.iter().map(|t| t.1).collect(),
+                d2: idx.iter().map(|&i| d2[i as usize]).collect(),
+                idx,
                 sum,
             }
         })
