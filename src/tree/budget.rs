@@ -1,6 +1,7 @@
 //! An exact sphere budget: the levels of at most `K` spheres, and below them the best cut of
 //! the tree that fills `K`: some spheres of the finest such level replaced by their children.
 //! Every sphere of the cut keeps a parent whose chain holds its voxels (G2p holds).
+use super::lattice::{dist2, FBall};
 use super::objects::Objects;
 use super::progress::{Phase, Reporter};
 use super::{BuildOptions, Work};
@@ -51,6 +52,38 @@ pub(super) fn cut(
             split[p] = true;
         }
     }
+    // In the paper's trees a parent's voxels need not all lie in its own children (a child
+    // picks its parent, Definition 3): a split that would leave a voxel uncovered is undone,
+    // until the cut covers every object voxel (G1; with no split it is the coarse level).
+    loop {
+        let balls: Vec<FBall> = (0..coarse.spheres.len())
+            .flat_map(|p| {
+                if split[p] {
+                    kids[p].iter().map(|&i| fine.fballs[i]).collect::<Vec<_>>()
+                } else {
+                    vec![coarse.fballs[p]]
+                }
+            })
+            .collect();
+        let missed = uncovered(obj, &balls);
+        if missed.is_empty() {
+            break;
+        }
+        let mut undone = false;
+        for v in missed {
+            // A split parent holds `v` (the coarse level covers it, an unsplit one would too).
+            if let Some(p) = (0..coarse.spheres.len())
+                .find(|&p| split[p] && dist2(v, coarse.fballs[p].c) <= coarse.fballs[p].r2)
+            {
+                split[p] = false;
+                count -= kids[p].len() - 1;
+                undone = true;
+            }
+        }
+        if !undone {
+            break;
+        }
+    }
     let mut spheres = Vec::with_capacity(count);
     let mut fballs = Vec::with_capacity(count);
     for (p, s) in coarse.spheres.iter().enumerate() {
@@ -87,5 +120,54 @@ pub(super) fn cut(
     };
     let mut out: Vec<Work> = levels.drain(a..).collect();
     out.insert(0, cut);
+    // A coarser level over the budget (the paper's level sizes need not shrink) is dropped and
+    // its children link to its parents: containment (G2) and each voxel's chain carry over.
+    let mut i = 1;
+    while i + 1 < out.len() {
+        if out[i].spheres.len() > k {
+            let gone = out.remove(i);
+            for s in &mut out[i - 1].spheres {
+                s.parent = s.parent.and_then(|p| gone.spheres[p as usize].parent);
+                s.dag_parents = None;
+            }
+        } else {
+            i += 1;
+        }
+    }
     Ok(out)
+}
+
+/// The object voxels outside every ball of `balls` (ascending, each once), from a bitmap of the
+/// grid's lattice points inside them.
+fn uncovered(obj: &Objects, balls: &[FBall]) -> Vec<[i64; 3]> {
+    let [nx, ny, nz] = obj.dims.map(|n| n as i64);
+    let mut inside = vec![0u64; (nx * ny * nz) as usize / 64 + 1];
+    for b in balls {
+        let Some((z0, z1)) = b.z_span(obj.d) else {
+            continue;
+        };
+        for z in z0.max(0)..=z1.min(nz - 1) {
+            b.plane_rows(obj.d, z, 1, |y, a, e| {
+                if y < 0 || y >= ny {
+                    return;
+                }
+                let base = (y + ny * z) * nx;
+                for x in a.max(0)..=e.min(nx - 1) {
+                    let i = (base + x) as usize;
+                    inside[i / 64] |= 1 << (i % 64);
+                }
+            });
+        }
+    }
+    let mut out = Vec::new();
+    for r in 0..obj.rows() {
+        let (y, z) = obj.row_yz(r);
+        for &x in &obj.xs[obj.row(r)] {
+            let i = ((y + ny * z) * nx + x as i64) as usize;
+            if inside[i / 64] >> (i % 64) & 1 == 0 {
+                out.push([x as i64, y, z]);
+            }
+        }
+    }
+    out
 }

@@ -143,6 +143,16 @@ fn configs() -> Vec<BuildOptions> {
         }
     }
     for algorithm in [Algorithm::Reversible, Algorithm::Extended] {
+        // A budget cuts the paper's trees too (a reversible parent's voxels need not lie in
+        // its own children: the cut must still cover every voxel).
+        for max_spheres in [Some(7), Some(30)] {
+            v.push(BuildOptions {
+                algorithm,
+                max_spheres,
+                check_leaves: true,
+                ..Default::default()
+            });
+        }
         for factor in [2, 3, 4] {
             for border in [Border::Background, Border::Ignore] {
                 v.push(BuildOptions {
@@ -205,7 +215,10 @@ fn guarantees_hold_on_every_level() {
                     l.extra_voxels, r.extra
                 );
             }
-            assert_eq!(tree.levels.last().unwrap().scale, 1, "{at}");
+            // (A budget cut of a paper tree ends at the level it cut, of any scale.)
+            if opts.algorithm == Algorithm::Tight || opts.max_spheres.is_none() {
+                assert_eq!(tree.levels.last().unwrap().scale, 1, "{at}");
+            }
             if opts.algorithm == Algorithm::Tight {
                 // Levels of 1, B, B², … spheres (or the budget), then the leaves.
                 assert_eq!(tree.levels[0].spheres.len(), 1, "{at}");
@@ -225,11 +238,19 @@ fn guarantees_hold_on_every_level() {
             } else {
                 // Scales grow by the factor from the leaves up; the leaves hold no background
                 // voxel (border ignore: they may reach past the grid, which counts).
-                if opts.border == Border::Background {
+                if opts.border == Border::Background && opts.max_spheres.is_none() {
                     assert_eq!(tree.levels.last().unwrap().extra_voxels, 0, "{at}");
                 }
                 for w in tree.levels.windows(2) {
-                    assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
+                    if opts.max_spheres.is_none() {
+                        assert_eq!(w[0].scale, w[1].scale * opts.factor as u64, "{at}");
+                    } else {
+                        // (A budget drops the levels over it.)
+                        assert!(
+                            w[0].scale > w[1].scale && w[0].scale % w[1].scale == 0,
+                            "{at}"
+                        );
+                    }
                 }
             }
             // The file a user writes reads back as the same tree.
