@@ -18,14 +18,15 @@ fn hull_2d(p: &[(i64, i64)]) -> Vec<usize> {
         (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
     };
     let mut hull: Vec<usize> = Vec::with_capacity(2 * p.len());
+    // Lower chain left to right, then upper chain right to left.
     for pass in 0..2 {
         let start = hull.len();
-        let seq: Box<dyn Iterator<Item = &usize>> = if pass == 0 {
-            Box::new(order.iter())
-        } else {
-            Box::new(order.iter().rev())
-        };
-        for &i in seq {
+        for t in 0..order.len() {
+            let i = if pass == 0 {
+                order[t]
+            } else {
+                order[order.len() - 1 - t]
+            };
             while hull.len() >= start + 2
                 && cross(hull[hull.len() - 2], hull[hull.len() - 1], i) <= 0
             {

@@ -197,7 +197,7 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
     }
     (0..planes)
         .into_par_iter()
-        .map_init(Plane::default, |sc, p| {
+        .map_init(Scratch::default, |sc, p| {
             let z = zmin + p as i64;
             sc.count(obj, balls, &by_plane[at[p]..at[p + 1]], z)
         })
@@ -217,9 +217,10 @@ pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
         rows.clear();
         a.plane_rows(obj.d, z, 1, |y, x0, x1| rows.push((y, x0, x1)));
         let (mut lat, mut inobj) = (0u64, 0u64);
+        let words = obj.plane(z);
         let mut add = |y: i64, x0: i64, x1: i64| {
             lat += (x1 - x0 + 1) as u64;
-            inobj += obj.count_in_row(y, z, x0, x1);
+            inobj += words.as_ref().map_or(0, |p| p.count(y, x0, x1));
         };
         let mut k = 0;
         b.plane_rows(obj.d, z, 1, |y, x0, x1| {
@@ -261,14 +262,14 @@ pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
 
 /// Scratch of [`union_counts`] for one plane, kept from plane to plane.
 #[derive(Default)]
-struct Plane {
+struct Scratch {
     iv: Vec<(i64, i64, i64)>,
     start: Vec<usize>,
     put: Vec<usize>,
     sorted: Vec<(i64, i64, i64)>,
 }
 
-impl Plane {
+impl Scratch {
     /// `(lattice points, object voxels)` of plane `z` inside the union of the balls `ids`.
     fn count(&mut self, obj: &Objects, balls: &[FBall], ids: &[u32], z: i64) -> (u64, u64) {
         let iv = &mut self.iv;
@@ -307,6 +308,7 @@ impl Plane {
             }
         }
         let iv = &*sorted;
+        let words = obj.plane(z);
         let (mut lat, mut inobj) = (0u64, 0u64);
         let mut k = 0;
         while k < iv.len() {
@@ -320,7 +322,7 @@ impl Plane {
                     continue;
                 }
                 lat += (b - a + 1) as u64;
-                inobj += obj.count_in_row(y, z, a, b);
+                inobj += words.as_ref().map_or(0, |p| p.count(y, a, b));
                 if k < iv.len() && iv[k].0 == y {
                     a = iv[k].1;
                     b = iv[k].2;

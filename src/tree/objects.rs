@@ -26,7 +26,8 @@ pub struct Objects {
     pub row_start: Vec<u32>,
     /// x of every object voxel.
     pub xs: Vec<u16>,
-    /// Bytes per row: `X / 8 + 1` (the last holds the row's end, so `rank(X)` needs no test).
+    /// Rank words per row: `X / 8 + 1` (the last holds the row's end, so `rank(X)` needs no
+    /// test).
     bytes: usize,
     /// Per row and 8 grid voxels: the row's object voxels before them (high 24 bits) and
     /// theirs as bits (low 8 bits, bit `x % 8` for voxel `x`). With a table of bit counts,
@@ -102,25 +103,11 @@ impl Objects {
         self.row_start[r] as usize..self.row_start[r + 1] as usize
     }
 
-    /// Object voxels of row (y, z) with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0).
-    #[inline]
+    /// Object voxels of row (y, z) with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0): the
+    /// tests' reference (the counting passes take a [`Plane`] once per plane).
+    #[cfg(test)]
     pub fn count_in_row(&self, y: i64, z: i64, x0: i64, x1: i64) -> u64 {
-        if y < 0 || z < 0 || y >= self.dims[1] as i64 || z >= self.dims[2] as i64 || x1 < x0 {
-            return 0;
-        }
-        if x1 < 0 || x0 >= self.dims[0] as i64 {
-            return 0;
-        }
-        let at = (y as usize + self.dims[1] * z as usize) * self.bytes;
-        let words = &self.rank[at..at + self.bytes];
-        // Object voxels of the row left of x (0 ≤ x ≤ X).
-        let rank = |x: usize| {
-            let (e, k) = (words[x / 8], x % 8);
-            (e >> 8) as u64 + BITS[(e as u8 & ((1u8 << k) - 1)) as usize] as u64
-        };
-        let a = x0.max(0) as usize;
-        let b = (x1 + 1).min(self.dims[0] as i64) as usize;
-        rank(b) - rank(a)
+        self.plane(z).map_or(0, |p| p.count(y, x0, x1))
     }
 
     /// The rank words of plane `z` (`None` outside the grid), for counting many rows of one
@@ -178,8 +165,7 @@ pub struct Plane<'a> {
 }
 
 impl Plane<'_> {
-    /// Object voxels of row `y` with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0), as
-    /// [`Objects::count_in_row`].
+    /// Object voxels of row `y` with `x0 ≤ x ≤ x1` (any integers; outside the grid: 0).
     #[inline(always)]
     pub fn count(&self, y: i64, x0: i64, x1: i64) -> u64 {
         let a = x0.max(0);
