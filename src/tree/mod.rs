@@ -20,6 +20,7 @@ mod link;
 pub(crate) mod objects;
 mod paper;
 mod progress;
+mod shrink;
 mod tight;
 pub use progress::{spawn_build, BuildHandle, CancelToken, Phase, Progress};
 

@@ -6,6 +6,7 @@ use super::fit::units;
 use super::lattice::{radius_of, Q};
 use super::objects::Objects;
 use super::progress::{Phase, Reporter};
+use super::shrink::shrink;
 use super::{grid_coords, leaf_fball, leaf_sphere, link};
 use super::{BuildOptions, BuildStats, Sphere, Work};
 use crate::backend::Backend;
@@ -73,13 +74,12 @@ pub(super) fn levels<B: Backend>(
 
     let t = Instant::now();
     let units = units(objects, &set, &leaf_balls);
-    drop(set);
     let sizes = targets(units.len(), opts.branch, opts.max_spheres);
     rep.check()?;
     let token = rep.token();
     let cancelled = move || token.as_ref().is_some_and(|t| t.is_cancelled());
     let levels_to_divide = sizes.len().max(1);
-    let snaps = divide(objects, &units, &sizes, &cancelled, &mut |i, n| {
+    let mut snaps = divide(objects, &units, &sizes, &cancelled, &mut |i, n| {
         let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
         // A cancellation shows through `cancelled` and the check below.
         let _ = rep.say(
@@ -92,9 +92,14 @@ pub(super) fn levels<B: Backend>(
     });
     drop(units);
     rep.check()?;
+    let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());
+    if !opts.nested {
+        // (Nested spheres must hold their children's spheres, not only voxels.)
+        shrink(objects, &mut snaps, &set, keep_leaves.then_some(&leaf_balls[..]));
+    }
+    drop(set);
     st.fitting += t.elapsed();
     let mut levels: Vec<Work> = Vec::new();
-    let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());
     if keep_leaves {
         if let Some(last) = snaps.last() {
             for (p, us) in last.units.iter().enumerate() {
