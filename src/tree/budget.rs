@@ -20,7 +20,8 @@ pub(super) fn cut(
         return Ok(levels);
     };
     if a == 0 {
-        return Ok(levels);
+        // The finest level is within the budget; a coarser one may not be.
+        return Ok(drop_over(levels, k));
     }
     let (fine, coarse) = (&levels[a - 1], &levels[a]);
     // Children of every coarse sphere, and what splitting it gains in own excess.
@@ -120,8 +121,13 @@ pub(super) fn cut(
     };
     let mut out: Vec<Work> = levels.drain(a..).collect();
     out.insert(0, cut);
-    // A coarser level over the budget (the paper's level sizes need not shrink) is dropped and
-    // its children link to its parents: containment (G2) and each voxel's chain carry over.
+    Ok(drop_over(out, k))
+}
+
+/// `levels` (finest first) without the levels between the finest and the root that are over
+/// the budget `k` (the paper's level sizes need not shrink): each one's children link to its
+/// parents, so containment (G2) and each voxel's chain carry over.
+fn drop_over(mut out: Vec<Work>, k: usize) -> Vec<Work> {
     let mut i = 1;
     while i + 1 < out.len() {
         if out[i].spheres.len() > k {
@@ -134,7 +140,7 @@ pub(super) fn cut(
             i += 1;
         }
     }
-    Ok(out)
+    out
 }
 
 /// The object voxels outside every ball of `balls` (ascending, each once), from a bitmap of the

@@ -285,6 +285,54 @@ fn continue_checks_tight(tree: &SphereTree, at: &str) {
     }
 }
 
+/// A budget at or above the paper trees' leaf count keeps the leaves, and still no level may
+/// be over it: the paper's level sizes need not shrink towards the root (a small disk off the
+/// grid's centre has 4 leaves under a level of 8 spheres).
+#[test]
+fn paper_trees_keep_the_budget_when_the_leaves_fit() {
+    let mut checked = 0;
+    for (dims, c, r2) in [
+        (vec![40, 28], [23.5, 23.5, 0.0], 9.0),
+        (vec![33, 30], [20.0, 17.5, 0.0], 12.0),
+        (vec![24, 20, 18], [14.5, 11.0, 9.5], 10.0),
+    ] {
+        let g = Grid::from_fn(&dims, |p| {
+            (0..dims.len())
+                .map(|a| (p[a] as f64 - c[a]).powi(2))
+                .sum::<f64>()
+                <= r2
+        })
+        .unwrap();
+        for algorithm in [Algorithm::Reversible, Algorithm::Extended] {
+            let plain = BuildOptions {
+                algorithm,
+                ..Default::default()
+            };
+            let tree = cpu_tree(&g, &plain).unwrap();
+            let leaves = tree.levels.last().unwrap().spheres.len();
+            let widest = tree.levels.iter().map(|l| l.spheres.len()).max().unwrap();
+            for k in leaves..widest {
+                let opts = BuildOptions {
+                    max_spheres: Some(k),
+                    ..plain.clone()
+                };
+                let at = format!("{dims:?} {algorithm:?} k {k}");
+                let cut = cpu_tree(&g, &opts).unwrap();
+                let sizes: Vec<usize> = cut.levels.iter().map(|l| l.spheres.len()).collect();
+                assert!(sizes.iter().all(|&n| n <= k), "{at}: levels {sizes:?}");
+                let rep = verify(&cut, &g);
+                assert!(rep.ok() && rep.g1, "{at}: {rep:?}");
+                checked += 1;
+            }
+        }
+    }
+    // The shapes must reach the case (a level wider than the leaves).
+    assert!(
+        checked > 0,
+        "no budget between the leaves and the widest level"
+    );
+}
+
 /// The path-coverage check can fail: a tight tree whose links are rerouted to far spheres, or
 /// whose middle sphere shrinks, is refused.
 #[test]
