@@ -238,7 +238,10 @@ impl Index {
         let (mut vlo, mut vhi) = ([0i64; 3], [0i64; 3]);
         for (k, b) in balls.iter().enumerate() {
             for a in 0..d {
-                let (x0, x1) = (b.c[a].div_euclid(Q) - radius(b), b.c[a].div_euclid(Q) + radius(b) + 1);
+                let (x0, x1) = (
+                    b.c[a].div_euclid(Q) - radius(b),
+                    b.c[a].div_euclid(Q) + radius(b) + 1,
+                );
                 vlo[a] = if k == 0 { x0 } else { vlo[a].min(x0) };
                 vhi[a] = if k == 0 { x1 } else { vhi[a].max(x1) };
             }
@@ -304,8 +307,7 @@ impl Index {
         for cz in a[2].max(self.lo[2])..=z[2].min(self.lo[2] + self.n[2] - 1) {
             for cy in a[1].max(self.lo[1])..=z[1].min(self.lo[1] + self.n[1] - 1) {
                 for cx in a[0].max(self.lo[0])..=z[0].min(self.lo[0] + self.n[0] - 1) {
-                    let i = (((cz - self.lo[2]) * self.n[1] + cy - self.lo[1]) * self.n[0]
-                        + cx
+                    let i = (((cz - self.lo[2]) * self.n[1] + cy - self.lo[1]) * self.n[0] + cx
                         - self.lo[0]) as usize;
                     for &t in &self.list[self.start[i] as usize..self.start[i + 1] as usize] {
                         f(t);
@@ -372,7 +374,10 @@ mod tests {
         // so it keeps its radius.
         let (obj, mut snaps, leaf_of, _) = row();
         let chain = shrink(&obj, &mut snaps, &leaf_of, None);
-        assert_eq!(snaps[1].balls.iter().map(|b| b.r2).collect::<Vec<_>>(), [784, 196]);
+        assert_eq!(
+            snaps[1].balls.iter().map(|b| b.r2).collect::<Vec<_>>(),
+            [784, 196]
+        );
         assert_eq!(snaps[0].balls[0].r2, 1600, "the root stays");
         assert_eq!(chain, [0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1]);
         chains_hold(&snaps, &chain, None);
@@ -384,7 +389,10 @@ mod tests {
         // shrinks to its own leaf set's farthest voxels, 0 and 5 (r2 = 20²).
         let (obj, mut snaps, leaf_of, leaves) = row();
         let chain = shrink(&obj, &mut snaps, &leaf_of, Some(&leaves));
-        assert_eq!(snaps[1].balls.iter().map(|b| b.r2).collect::<Vec<_>>(), [400, 324]);
+        assert_eq!(
+            snaps[1].balls.iter().map(|b| b.r2).collect::<Vec<_>>(),
+            [400, 324]
+        );
         assert_eq!(chain, [0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1]);
         chains_hold(&snaps, &chain, Some(&leaves));
     }

@@ -1,6 +1,7 @@
 //! The tight tree: the exact RDMA of the input as leaves (medial axis on the backend), every
 //! object voxel in the leaf set of its power label, then the coarser levels top down by
-//! splitting those sets (see `divide.rs`), sized 1, B, B², … (or up to an exact budget).
+//! splitting those sets (see `divide.rs`), sized 1, B, B², … (or up to an exact budget), and
+//! shrunk where another chain of spheres holds a sphere's farthest voxels (see `shrink.rs`).
 use super::divide::divide;
 use super::fit::units;
 use super::lattice::{radius_of, Q};
@@ -95,7 +96,12 @@ pub(super) fn levels<B: Backend>(
     let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());
     if !opts.nested {
         // (Nested spheres must hold their children's spheres, not only voxels.)
-        shrink(objects, &mut snaps, &set, keep_leaves.then_some(&leaf_balls[..]));
+        shrink(
+            objects,
+            &mut snaps,
+            &set,
+            keep_leaves.then_some(&leaf_balls[..]),
+        );
     }
     drop(set);
     st.fitting += t.elapsed();
