@@ -26,11 +26,13 @@ pub struct TreeArgs {
     #[arg(long)]
     pub nested: bool,
     /// At most K spheres: the levels of at most K spheres and, as the finest level, the best
-    /// set of at most K spheres (tight tree: exactly K where the object has enough leaves;
-    /// paper trees: the best cut of the tree); flat, urdf and obj exports take that level.
+    /// set of at most K spheres (tight tree: K where the object has enough leaves, unless fewer
+    /// hold less excess; paper trees: the best cut of the tree); flat, urdf and obj exports take
+    /// that level.
     #[arg(long, value_name = "K")]
     pub max_spheres: Option<usize>,
-    /// Tight tree: spheres per level grow by this factor (1, B, B², …).
+    /// Tight tree: spheres per level grow by this factor (1, B, B², …; a level no tighter
+    /// than a coarser one is left out).
     #[arg(long, default_value_t = 8, value_name = "B")]
     pub branch: usize,
 }

@@ -82,6 +82,17 @@ pub fn run(args: &VerifyArgs) -> Result<i32> {
         Some(b) => println!("G3 exact leaves: {}", yn(b)),
         None => println!("G3 exact leaves: not required (a --max-spheres cut)"),
     }
+    if tree.algorithm == hdma::tree::Algorithm::Tight {
+        // Informational: not a guarantee of the file (a mesh bound may grow radii).
+        if rep.loose_levels.is_empty() {
+            println!("levels tighten: yes (each fitted level holds less excess than every coarser one)");
+        } else {
+            println!(
+                "levels tighten: no (levels {:?} hold no less excess than a coarser level; informational)",
+                rep.loose_levels
+            );
+        }
+    }
     let mut ok = rep.ok();
     if let Some(path) = input.mesh_path() {
         ok &= verify_mesh(tree_path, &tree, path, input.mesh.centre_only)?;

@@ -4,7 +4,7 @@
 use super::lattice::{dist2, FBall};
 use super::objects::Objects;
 use super::progress::{Phase, Reporter};
-use super::{BuildOptions, Work};
+use super::{BuildOptions, Level, Work};
 use crate::error::Result;
 use rayon::prelude::*;
 
@@ -141,6 +141,31 @@ fn drop_over(mut out: Vec<Work>, k: usize) -> Vec<Work> {
         }
     }
     out
+}
+
+/// Leaves out of `levels` (root first) every fitted level that holds some excess and at least
+/// as much as a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one sphere than
+/// as eight): at no budget is it the better choice. Its children link to its parents, so each
+/// voxel's chain keeps a sphere at every remaining level that holds it (G2p), and nested
+/// spheres stay nested (G2). The root and the exact leaves (`exact`) always stay.
+pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) {
+    let mut exact = exact.to_vec();
+    let mut i = 1;
+    while i < levels.len() {
+        // The kept levels' excess only falls, so the last kept one is the least so far.
+        let e = levels[i].extra_voxels;
+        if !exact[i] && e > 0 && e >= levels[i - 1].extra_voxels {
+            let gone = levels.remove(i);
+            exact.remove(i);
+            if let Some(next) = levels.get_mut(i) {
+                for s in &mut next.spheres {
+                    s.parent = s.parent.and_then(|p| gone.spheres[p as usize].parent);
+                }
+            }
+        } else {
+            i += 1;
+        }
+    }
 }
 
 /// The object voxels outside every ball of `balls` (ascending, each once), from a bitmap of the

@@ -88,7 +88,8 @@ pub struct BuildOptions {
     /// Keep only the levels of at most this many spheres, and make the finest kept level the
     /// best set of at most this many spheres (leaves are then no longer the exact RDMA).
     pub max_spheres: Option<usize>,
-    /// Tight tree: each level has B times the spheres of the one above (1, B, B², …).
+    /// Tight tree: each level has B times the spheres of the one above (1, B, B², …; a level
+    /// no tighter than a coarser one is left out).
     pub branch: usize,
 }
 
@@ -444,8 +445,10 @@ pub fn build_with<B: Backend>(
     // Errors per level over the whole lattice, and the coverage check (G1) that must hold.
     let t = Instant::now();
     let mut out_levels = Vec::with_capacity(levels.len());
+    let mut exact = Vec::with_capacity(levels.len());
     for w in levels.into_iter().rev() {
         let exact_leaves = w.exact;
+        exact.push(exact_leaves);
         let (extra, missed) =
             if exact_leaves && !opts.check_leaves && opts.border == Border::Background {
                 // The leaves are the RDMA: their balls hold no background voxel and stay in the
@@ -473,6 +476,9 @@ pub fn build_with<B: Backend>(
             extra_voxels: extra,
             spheres: w.spheres,
         });
+    }
+    if opts.algorithm == Algorithm::Tight {
+        budget::drop_dominated(&mut out_levels, &exact);
     }
     st.error += t.elapsed();
     st.total = t0.elapsed();

@@ -68,6 +68,11 @@ pub struct Report {
     pub path_uncovered: u64,
     /// G2p is required (tight and extended trees).
     pub g2p_required: bool,
+    /// Levels (root first, exact leaves aside) whose spheres hold some extra lattice points and
+    /// at least as many as a coarser level's, as counted here: a tight tree from `hdma build`
+    /// has none (such a level is left out, being the better choice at no budget). Informational,
+    /// not part of [`ok`](Self::ok): a mesh bound may grow radii after the build.
+    pub loose_levels: Vec<usize>,
 }
 
 impl Report {
@@ -81,6 +86,7 @@ impl Report {
             g2: None,
             path_uncovered: 0,
             g2p_required: false,
+            loose_levels: vec![],
         }
     }
 
@@ -262,6 +268,10 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
     let g1 = levels.iter().all(|l| l.uncovered == 0);
     let g2 = extended.then(|| levels.iter().all(|l| l.not_nested == 0));
     let path_uncovered = path_uncovered(tree, grid);
+    let fitted = levels.len() - (!budget) as usize;
+    let loose_levels = (1..fitted)
+        .filter(|&i| levels[i].extra > 0 && levels[..i].iter().any(|c| c.extra <= levels[i].extra))
+        .collect();
     Report {
         levels,
         problems,
@@ -270,5 +280,6 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
         g2,
         path_uncovered,
         g2p_required: tree.algorithm != Algorithm::Reversible,
+        loose_levels,
     }
 }

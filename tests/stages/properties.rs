@@ -220,20 +220,24 @@ fn guarantees_hold_on_every_level() {
                 assert_eq!(tree.levels.last().unwrap().scale, 1, "{at}");
             }
             if opts.algorithm == Algorithm::Tight {
-                // Levels of 1, B, B², … spheres (or the budget), then the leaves.
+                // Levels of 1, B, B², … spheres (or the budget), then the leaves; a level no
+                // tighter than a coarser one is left out, so the sizes need not be consecutive.
                 assert_eq!(tree.levels[0].spheres.len(), 1, "{at}");
                 let n = tree.levels.len() - usize::from(opts.max_spheres.is_none());
-                for (j, l) in tree.levels[..n].iter().enumerate() {
-                    let cap = opts
-                        .branch
-                        .pow(j as u32)
-                        .min(opts.max_spheres.unwrap_or(usize::MAX));
-                    assert!(
-                        l.spheres.len() <= cap,
-                        "{at}: level {j} has {}",
-                        l.spheres.len()
-                    );
-                }
+                let sizes: Vec<usize> = tree.levels[..n].iter().map(|l| l.spheres.len()).collect();
+                assert!(sizes.windows(2).all(|w| w[0] <= w[1]), "{at}: sizes {sizes:?}");
+                let cap = opts.max_spheres.unwrap_or(usize::MAX);
+                assert!(sizes.iter().all(|&k| k <= cap), "{at}: sizes {sizes:?}");
+                // (Only the exact leaves a budget keeps may be reported: the verifier cannot
+                // tell them from a fitted level.)
+                assert!(
+                    rep.loose_levels
+                        .iter()
+                        .all(|&i| opts.max_spheres.is_some() && i + 1 == tree.levels.len()),
+                    "{at}: levels {:?} hold no less excess than a coarser level: {:?}",
+                    rep.loose_levels,
+                    tree.levels.iter().map(|l| l.extra_voxels).collect::<Vec<_>>()
+                );
                 continue_checks_tight(&tree, &at);
             } else {
                 // Scales grow by the factor from the leaves up; the leaves hold no background
@@ -282,6 +286,38 @@ fn continue_checks_tight(tree: &SphereTree, at: &str) {
             "{at}: level {} has a childless sphere",
             li - 1
         );
+    }
+}
+
+/// A ball is tighter as one sphere than as eight: the tight tree leaves out the levels that are
+/// no tighter than a coarser one (they are the better choice at no budget), and the verifier
+/// reports a level that is (here: a copy of the root, grown by a voxel, put under it).
+#[test]
+fn levels_no_tighter_than_a_coarser_one_are_left_out() {
+    let g = hdma::shapes::parse_shape("ball:40").unwrap();
+    for nested in [false, true] {
+        let opts = BuildOptions {
+            algorithm: Algorithm::Tight,
+            nested,
+            ..BuildOptions::default()
+        };
+        let mut tree = cpu_tree(&g, &opts).unwrap();
+        let extra: Vec<u64> = tree.levels.iter().map(|l| l.extra_voxels).collect();
+        assert!(extra.windows(2).all(|w| w[0] >= w[1]), "nested {nested}: {extra:?}");
+        if !nested {
+            // (A nested root must hold its children's spheres: it is looser than they are.)
+            assert_eq!(tree.levels.len(), 2, "the root, then the leaves: {extra:?}");
+        }
+        let rep = verify(&tree, &g);
+        assert!(rep.ok() && rep.loose_levels.is_empty(), "{rep:?}");
+        // A looser level under the root: reported, and no guarantee broken.
+        let mut grown = tree.levels[0].clone();
+        grown.spheres[0].radius += 1.0;
+        grown.spheres[0].parent = Some(0);
+        tree.levels.insert(1, grown);
+        let rep = verify(&tree, &g);
+        assert_eq!(rep.loose_levels, vec![1], "{rep:?}");
+        assert!(rep.g1 && rep.path_uncovered == 0, "{rep:?}");
     }
 }
 
