@@ -85,7 +85,9 @@ pub fn run(args: &VerifyArgs) -> Result<i32> {
     if tree.algorithm == hdma::tree::Algorithm::Tight {
         // Informational: not a guarantee of the file (a mesh bound may grow radii).
         if rep.loose_levels.is_empty() {
-            println!("levels tighten: yes (each fitted level holds less excess than every coarser one)");
+            println!(
+                "levels tighten: yes (each fitted level holds less excess than every coarser one)"
+            );
         } else {
             println!(
                 "levels tighten: no (levels {:?} hold no less excess than a coarser level; informational)",

@@ -225,7 +225,10 @@ fn guarantees_hold_on_every_level() {
                 assert_eq!(tree.levels[0].spheres.len(), 1, "{at}");
                 let n = tree.levels.len() - usize::from(opts.max_spheres.is_none());
                 let sizes: Vec<usize> = tree.levels[..n].iter().map(|l| l.spheres.len()).collect();
-                assert!(sizes.windows(2).all(|w| w[0] <= w[1]), "{at}: sizes {sizes:?}");
+                assert!(
+                    sizes.windows(2).all(|w| w[0] <= w[1]),
+                    "{at}: sizes {sizes:?}"
+                );
                 let cap = opts.max_spheres.unwrap_or(usize::MAX);
                 assert!(sizes.iter().all(|&k| k <= cap), "{at}: sizes {sizes:?}");
                 // (Only the exact leaves a budget keeps may be reported: the verifier cannot
@@ -236,7 +239,10 @@ fn guarantees_hold_on_every_level() {
                         .all(|&i| opts.max_spheres.is_some() && i + 1 == tree.levels.len()),
                     "{at}: levels {:?} hold no less excess than a coarser level: {:?}",
                     rep.loose_levels,
-                    tree.levels.iter().map(|l| l.extra_voxels).collect::<Vec<_>>()
+                    tree.levels
+                        .iter()
+                        .map(|l| l.extra_voxels)
+                        .collect::<Vec<_>>()
                 );
                 continue_checks_tight(&tree, &at);
             } else {
@@ -303,7 +309,10 @@ fn levels_no_tighter_than_a_coarser_one_are_left_out() {
         };
         let mut tree = cpu_tree(&g, &opts).unwrap();
         let extra: Vec<u64> = tree.levels.iter().map(|l| l.extra_voxels).collect();
-        assert!(extra.windows(2).all(|w| w[0] >= w[1]), "nested {nested}: {extra:?}");
+        assert!(
+            extra.windows(2).all(|w| w[0] >= w[1]),
+            "nested {nested}: {extra:?}"
+        );
         if !nested {
             // (A nested root must hold its children's spheres: it is looser than they are.)
             assert_eq!(tree.levels.len(), 2, "the root, then the leaves: {extra:?}");
