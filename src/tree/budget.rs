@@ -4,7 +4,7 @@
 use super::lattice::{dist2, FBall};
 use super::objects::Objects;
 use super::progress::{Phase, Reporter};
-use super::{BuildOptions, Level, Work};
+use super::{BuildOptions, Level, Sphere, Work};
 use crate::error::Result;
 use rayon::prelude::*;
 
@@ -132,10 +132,7 @@ fn drop_over(mut out: Vec<Work>, k: usize) -> Vec<Work> {
     while i + 1 < out.len() {
         if out[i].spheres.len() > k {
             let gone = out.remove(i);
-            for s in &mut out[i - 1].spheres {
-                s.parent = s.parent.and_then(|p| gone.spheres[p as usize].parent);
-                s.dag_parents = None;
-            }
+            link_past(&mut out[i - 1].spheres, &gone.spheres);
         } else {
             i += 1;
         }
@@ -143,9 +140,18 @@ fn drop_over(mut out: Vec<Work>, k: usize) -> Vec<Work> {
     out
 }
 
+/// Links `children` (whose parents were `gone`) to their parents' parents, for a level left out
+/// of a tree; their DAG parents, which lay in `gone` too, are dropped.
+fn link_past(children: &mut [Sphere], gone: &[Sphere]) {
+    for s in children {
+        s.parent = s.parent.and_then(|p| gone[p as usize].parent);
+        s.dag_parents = None;
+    }
+}
+
 /// Leaves out of `levels` (root first) every fitted level that holds some excess and at least
-/// as much as a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one sphere than
-/// as eight): at no budget is it the better choice. Its children link to its parents, so each
+/// as much as a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one
+/// sphere than as eight): at no budget is it the better choice. Its children link to its parents, so each
 /// voxel's chain keeps a sphere at every remaining level that holds it (G2p), and nested
 /// spheres stay nested (G2). The root and the exact leaves (`exact`) always stay.
 pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) {
@@ -158,9 +164,7 @@ pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) {
             let gone = levels.remove(i);
             exact.remove(i);
             if let Some(next) = levels.get_mut(i) {
-                for s in &mut next.spheres {
-                    s.parent = s.parent.and_then(|p| gone.spheres[p as usize].parent);
-                }
+                link_past(&mut next.spheres, &gone.spheres);
             }
         } else {
             i += 1;
