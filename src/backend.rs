@@ -53,11 +53,13 @@ pub enum Stage {
     HammingPass,
     /// The Hamming counts, all passes (CPU).
     HammingCounts,
+    /// Lattice points and object voxels inside a fitted level's spheres (GPU).
+    UnionCount,
 }
 
 impl Stage {
     /// Every stage.
-    pub const ALL: [Stage; 17] = [
+    pub const ALL: [Stage; 18] = [
         Stage::Upload,
         Stage::Download,
         Stage::OrReduce,
@@ -75,6 +77,7 @@ impl Stage {
         Stage::ObjectBits,
         Stage::HammingPass,
         Stage::HammingCounts,
+        Stage::UnionCount,
     ];
 
     /// Its name in reports (the GPU's are its kernels' file stems).
@@ -97,6 +100,7 @@ impl Stage {
             Stage::ObjectBits => "object_bits",
             Stage::HammingPass => "hamming_pass",
             Stage::HammingCounts => "hamming",
+            Stage::UnionCount => "union_count",
         }
     }
 }
@@ -165,6 +169,19 @@ pub trait Backend {
         sc: Scale,
         sites: &[Site],
     ) -> Result<(u64, u64)>;
+
+    /// `(lattice points, object voxels)` inside the union of the closed balls
+    /// `|Q·q − c|² ≤ r2` (`[cx, cy, cz, r2]`, centre in 1/8 voxel, squared radius in 1/64,
+    /// over the whole lattice, `object`'s grid or not), counted on the backend; `None` when
+    /// this backend leaves the count to the host (the default, and the CPU backend's: the
+    /// host's row-interval count is faster there).
+    fn union_count(
+        &mut self,
+        _object: &Self::Field,
+        _balls: &[[i64; 4]],
+    ) -> Result<Option<(u64, u64)>> {
+        Ok(None)
+    }
 
     /// When on, every stage is timed alone ([`Backend::take_timings`]); on the GPU each is
     /// then submitted and waited for alone (slower: no overlap between stages). Off by

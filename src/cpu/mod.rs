@@ -6,3 +6,4 @@ pub mod or_reduce;
 pub mod power;
 pub mod rdma;
 pub mod reverse;
+pub mod union_count;

@@ -93,6 +93,8 @@ pub struct PendingMedialAxis {
 /// The [`Backend`] on a wgpu device (see the module docs for the size limits).
 pub struct GpuBackend {
     pub(crate) rt: Runtime,
+    /// The fitted levels' counts on the device ([`GpuBackend::set_device_counts`]).
+    device_counts: bool,
 }
 
 impl GpuBackend {
@@ -113,9 +115,28 @@ impl GpuBackend {
         // Largest power of two not above max_elems.
         let shift = (63 - max_elems.leading_zeros()).min(31);
         let max_chunks = max_chunks(lim.max_storage_buffers_per_shader_stage) as usize;
+        // A CPU adapter runs the kernel on the same cores as the host's count, far slower.
+        let on_cpu = ctx
+            .info
+            .as_ref()
+            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu);
         Ok(GpuBackend {
             rt: Runtime::new(ctx, shift, max_chunks),
+            device_counts: !on_cpu,
         })
+    }
+
+    /// Whether the fitted levels' error counts and coverage checks (the union of a level's
+    /// spheres against the object, `shaders/union_count.wgsl`) run on the device. On by
+    /// default, except on CPU adapters (lavapipe, llvmpipe, SwiftShader), where the host's
+    /// count gives the same numbers many times faster.
+    pub fn set_device_counts(&mut self, on: bool) {
+        self.device_counts = on;
+    }
+
+    /// See [`GpuBackend::set_device_counts`].
+    pub fn device_counts(&self) -> bool {
+        self.device_counts
     }
 
     /// The context (device, queue, adapter).
@@ -363,6 +384,14 @@ impl Backend for GpuBackend {
         let n = crate::volume::check_dims(dims)?;
         self.check_voxels(dims, n)?;
         crate::gpu::stages::reverse::union_of_balls(&mut self.rt, dims, sites)
+    }
+
+    fn union_count(&mut self, object: &GpuField, balls: &[[i64; 4]]) -> Result<Option<(u64, u64)>> {
+        self.mine(&object.buf, "the object field")?;
+        if !self.device_counts {
+            return Ok(None);
+        }
+        crate::gpu::stages::union_count::union_count(&mut self.rt, object, balls)
     }
 
     fn hamming(

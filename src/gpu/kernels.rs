@@ -296,6 +296,14 @@ kernels! {
         bits: Ch U32 R,
         counts: Pl AtomicU32 W,
     }
+    /// Lattice points and object voxels inside a union of free-centred balls, per listed row.
+    UnionCount("union_count", "main", Volume) {
+        object: Ch U32 R,
+        rows: Pl I32 R,
+        list: Pl I32 R,
+        segs: Pl I32 R,
+        out: Pl U32 W,
+    }
     /// The renderer's ray caster (one thread per pixel).
     Render("render", "main", Render) {
         nodes: Pl Node R,

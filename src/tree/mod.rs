@@ -440,9 +440,9 @@ pub fn build_with<B: Backend>(
         levels = budget::cut(&objects, levels, k, opts, &mut rep)?;
         st.fitting += t.elapsed();
     }
-    drop(finest);
 
-    // Errors per level over the whole lattice, and the coverage check (G1) that must hold.
+    // Errors per level over the whole lattice, and the coverage check (G1) that must hold:
+    // on the backend where it counts the spheres itself (the GPU), else on the host.
     let t = Instant::now();
     let mut out_levels = Vec::with_capacity(levels.len());
     let mut exact = Vec::with_capacity(levels.len());
@@ -455,7 +455,15 @@ pub fn build_with<B: Backend>(
                 // grid (border `background`), and each voxel lies in its power label's ball.
                 (0, 0)
             } else {
-                let (lat, inobj) = lattice::union_counts(&objects, &w.fballs);
+                let balls: Vec<[i64; 4]> = w
+                    .fballs
+                    .iter()
+                    .map(|b| [b.c[0], b.c[1], b.c[2], b.r2])
+                    .collect();
+                let (lat, inobj) = match backend.union_count(&finest, &balls)? {
+                    Some(c) => c,
+                    None => lattice::union_counts(&objects, &w.fballs),
+                };
                 (lat - inobj, object_voxels - inobj)
             };
         if missed != 0 {
@@ -477,6 +485,7 @@ pub fn build_with<B: Backend>(
             spheres: w.spheres,
         });
     }
+    drop(finest);
     if opts.algorithm == Algorithm::Tight {
         budget::drop_dominated(&mut out_levels, &exact);
     }

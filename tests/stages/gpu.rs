@@ -353,6 +353,50 @@ fn union_of_balls_matches_cpu_and_brute_force() {
 }
 
 #[test]
+fn union_count_matches_cpu() {
+    use hdma::cpu::union_count::{row_lists, union_count};
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    let (mut rng, seed) = rng("union_count_matches_cpu");
+    // (Off by default on a CPU adapter such as lavapipe: the host counts faster there.)
+    gpu.set_device_counts(true);
+    let mut grids = cases(&mut rng);
+    // Rows of many segments, past the grid's ends too.
+    grids.push(random_shape(&mut rng, &[3000]));
+    grids.push(random_shape(&mut rng, &[2100, 3]));
+    let mut dense = 0;
+    for g in grids {
+        let gf = gpu.upload(&g).unwrap();
+        let d = g.dims().len();
+        let ext = g.dims().iter().copied().max().unwrap_or(1) as i64;
+        for many in [3usize, 40, 300] {
+            let balls: Vec<[i64; 4]> = (0..rng.gen_range(1..=many))
+                .map(|_| {
+                    let mut b = [0i64; 4];
+                    for (a, v) in b.iter_mut().enumerate().take(d) {
+                        *v = rng.gen_range(-16..(g.dims()[a] as i64 + 2) * 8);
+                    }
+                    let r = rng.gen_range(0..=(ext * 8 / 3).max(1));
+                    b[3] = rng.gen_range(-1..=r * r);
+                    b
+                })
+                .collect();
+            let rows = row_lists(d, &balls).unwrap();
+            dense += (rows.list.len() / 5 > 4 * rows.len().max(1)) as usize;
+            let c = union_count(&g, &rows);
+            let r = gpu.union_count(&gf, &balls).unwrap();
+            assert_eq!(
+                Some(c),
+                r,
+                "seed {seed}, dims {:?}, {} balls",
+                g.dims(),
+                balls.len()
+            );
+        }
+    }
+    assert!(dense > 5, "rows reached by many balls at once: {dense}");
+}
+
+#[test]
 fn hamming_with_resampling_matches_cpu() {
     let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("hamming_with_resampling_matches_cpu");

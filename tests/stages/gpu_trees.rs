@@ -174,3 +174,67 @@ fn random_and_odd_shapes() {
         same_trees(&mut g, grid, name, &all_configs());
     }
 }
+
+/// The tight trees (and a paper tree) with the fitted levels counted on the device
+/// (`union_count.wgsl`, off by default on a CPU adapter): the same trees as the CPU backend's,
+/// whose counts run on the host.
+#[test]
+fn tight_trees_with_device_counts() {
+    let Some(mut g) = gpu_or_skip() else { return };
+    g.set_device_counts(true);
+    let seed = common::seed();
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let bunny =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/volgallery/bunny-64.vol");
+    let mut shapes: Vec<(String, Grid)> = vec![
+        ("disk".into(), hdma::shapes::parse_shape("disk:37").unwrap()),
+        (
+            "torus".into(),
+            hdma::shapes::parse_shape("torus:31").unwrap(),
+        ),
+        (
+            "balls".into(),
+            hdma::shapes::parse_shape("balls:40").unwrap(),
+        ),
+    ];
+    if let Ok(grid) = read_grid(&bunny, &ReadOptions::default(), 0) {
+        shapes.push(("bunny-64".into(), grid));
+    }
+    let dims = [
+        rng.gen_range(5..23),
+        rng.gen_range(5..23),
+        rng.gen_range(5..23),
+    ];
+    let n: usize = dims.iter().product();
+    let data = (0..n).map(|_| rng.gen_bool(0.7) as u8).collect();
+    shapes.push((
+        format!("seed {seed} random {dims:?}"),
+        Grid::from_data(&dims, data).unwrap(),
+    ));
+    let tight = [
+        BuildOptions::default(),
+        BuildOptions {
+            nested: true,
+            ..Default::default()
+        },
+        BuildOptions {
+            max_spheres: Some(20),
+            ..Default::default()
+        },
+        BuildOptions {
+            algorithm: Algorithm::Extended,
+            ..Default::default()
+        },
+    ];
+    for (name, grid) in &shapes {
+        for opts in &tight {
+            let (c, _) = build(&mut CpuBackend, grid, opts, &mut |_| {}).unwrap();
+            let (t, _) = build(&mut g, grid, opts, &mut |_| {}).unwrap();
+            assert!(
+                c == t,
+                "{name} {opts:?}: GPU tree differs from the CPU tree"
+            );
+        }
+    }
+}

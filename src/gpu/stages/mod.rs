@@ -7,10 +7,12 @@
 //! - [`rdma`]: the RDMA marks and the ball list (`rdma_compact` when the list overflowed);
 //! - [`or_reduce`]: the OR pyramid and the label gather (`or_reduce`, `gather`);
 //! - [`reverse`]: union of balls (`ball_scatter`, `reverse_pass`, `inside`);
-//! - [`error`]: the Hamming counts (`object_bits`, `hamming_pass`).
+//! - [`error`]: the Hamming counts (`object_bits`, `hamming_pass`);
+//! - [`union_count`]: the fitted levels' counts of a union of free-centred balls (`union_count`).
 pub mod edt;
 pub mod error;
 pub mod or_reduce;
 pub mod power;
 pub mod rdma;
 pub mod reverse;
+pub mod union_count;
