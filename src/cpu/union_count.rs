@@ -12,6 +12,12 @@ pub const FQ: i32 = 8;
 /// Points per segment of a row (the kernel's `SEG`): one thread each.
 pub const SEG: usize = 64;
 
+/// The most (row, ball) entries [`row_lists`] makes (estimated first); beyond, the host counts.
+pub const MAX_ENTRIES: usize = 1 << 23;
+/// The most segments [`row_lists`] makes; beyond, the host counts (64 threads each: well within
+/// one dispatch).
+pub const MAX_SEGMENTS: usize = 1 << 24;
+
 /// Ints per row in [`RowLists::rows`]: `y, z, first, count`.
 pub const ROW_INTS: usize = 4;
 /// Ints per entry in [`RowLists::list`]: `cx, rem, rx, a, b`.
@@ -64,16 +70,26 @@ fn div_ceil(a: i64, b: i64) -> i64 {
 }
 
 /// The row lists of `balls` (`[cx, cy, cz, r2]`, 1/Q units; axes from `d` on are 0) in a
-/// `d`-dimensional lattice, or `None` when a value would not fit the kernel's i32 arithmetic
-/// (centres and squared radii below 2^30 in magnitude; then count on the host). Balls of
-/// negative `r2` hold no point.
+/// `d`-dimensional lattice, or `None` (then count on the host) when a value would not fit the
+/// kernel's i32 arithmetic (centres below 2^29 and squared radii below 2^30 in magnitude) or the
+/// lists would be too large ([`MAX_ENTRIES`], [`MAX_SEGMENTS`]). Balls of negative `r2` hold no
+/// point.
 pub fn row_lists(d: usize, balls: &[[i64; 4]]) -> Option<RowLists> {
     const LIM: i64 = 1 << 30;
     let q = FQ as i64;
     if balls
         .iter()
-        .any(|b| b[3] >= LIM || b[..3].iter().any(|c| c.abs() >= LIM / 2))
+        .any(|b| b[3] >= LIM || b[..3].iter().any(|&c| !(-LIM / 2 < c && c < LIM / 2)))
     {
+        return None;
+    }
+    // The lists' size, estimated from each ball's box of rows before any is made.
+    let rows_of = |b: &[i64; 4]| {
+        let side = 2.0 * (b[3].max(0) as f64).sqrt() / q as f64 + 2.0;
+        side.powi(d.saturating_sub(1) as i32)
+    };
+    let estimate: f64 = balls.iter().filter(|b| b[3] >= 0).map(rows_of).sum();
+    if estimate > MAX_ENTRIES as f64 {
         return None;
     }
     // (row, ball) pairs: every row (y, z) whose line the ball reaches.
@@ -117,13 +133,27 @@ pub fn row_lists(d: usize, balls: &[[i64; 4]]) -> Option<RowLists> {
             row_entries.push([b[0] as i32, rem as i32, rx as i32, a as i32, e as i32]);
         }
         row_entries.sort_unstable_by_key(|e| (e[3], e[4]));
-        let lo = row_entries[0][3];
-        let hi = row_entries.iter().map(|e| e[4]).max().expect("a ball");
-        let mut x0 = lo;
-        while x0 <= hi {
-            let x1 = (x0 as i64 + SEG as i64 - 1).min(hi as i64) as i32;
-            out.segs.extend([out.len() as i32, x0, x1]);
-            x0 = x1 + 1;
+        // Segments over the merged ranges of the row's balls only (not the gaps between).
+        let mut k = 0;
+        while k < row_entries.len() {
+            let (lo, mut hi) = (row_entries[k][3], row_entries[k][4]);
+            k += 1;
+            while k < row_entries.len() && row_entries[k][3] <= hi.saturating_add(1) {
+                hi = hi.max(row_entries[k][4]);
+                k += 1;
+            }
+            let mut x0 = lo;
+            while x0 <= hi {
+                let x1 = (x0 as i64 + SEG as i64 - 1).min(hi as i64) as i32;
+                out.segs.extend([out.len() as i32, x0, x1]);
+                x0 = x1.saturating_add(1);
+                if x1 == i32::MAX {
+                    break;
+                }
+            }
+            if out.segments() > MAX_SEGMENTS {
+                return None;
+            }
         }
         out.rows.extend([
             y as i32,
@@ -291,7 +321,30 @@ mod tests {
     }
 
     #[test]
+    fn segments_skip_the_gaps_between_balls() {
+        let far = [[-(1 << 29) + 8, 0, 0, 0], [(1 << 29) - 8, 0, 0, 0]];
+        let r = row_lists(1, &far).unwrap();
+        assert_eq!(r.segments(), 2);
+        let g = Grid::from_data(&[17], vec![1; 17]).unwrap();
+        assert_eq!(union_count(&g, &r), (2, 0));
+        // Touching ranges merge into one segment.
+        let r = row_lists(1, &[[0, 0, 0, 64], [16, 0, 0, 64]]).unwrap();
+        assert_eq!(r.segments(), 1);
+        assert_eq!(
+            union_count(&g, &r),
+            (5, 4),
+            "x = -1..=3, of which 0..=3 in the grid"
+        );
+    }
+
+    #[test]
     fn values_beyond_i32_are_left_to_the_host() {
+        assert!(row_lists(3, &[[i64::MIN, 0, 0, 0]]).is_none());
+        assert!(row_lists(3, &[[0, i64::MIN, 0, 0]]).is_none());
+        assert!(
+            row_lists(3, &[[0, 0, 0, 1 << 29]]).is_none(),
+            "too many rows"
+        );
         assert!(row_lists(3, &[[0, 0, 0, 1 << 30]]).is_none());
         assert!(row_lists(3, &[[1 << 29, 0, 0, 4]]).is_none());
         assert!(row_lists(3, &[[(1 << 29) - 1, 0, 0, 64]]).is_some());

@@ -115,21 +115,18 @@ impl GpuBackend {
         // Largest power of two not above max_elems.
         let shift = (63 - max_elems.leading_zeros()).min(31);
         let max_chunks = max_chunks(lim.max_storage_buffers_per_shader_stage) as usize;
-        // A CPU adapter runs the kernel on the same cores as the host's count, far slower.
-        let on_cpu = ctx
-            .info
-            .as_ref()
-            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu);
         Ok(GpuBackend {
             rt: Runtime::new(ctx, shift, max_chunks),
-            device_counts: !on_cpu,
+            device_counts: false,
         })
     }
 
-    /// Whether the fitted levels' error counts and coverage checks (the union of a level's
-    /// spheres against the object, `shaders/union_count.wgsl`) run on the device. On by
-    /// default, except on CPU adapters (lavapipe, llvmpipe, SwiftShader), where the host's
-    /// count gives the same numbers many times faster.
+    /// Whether the levels' error counts and coverage checks (the union of a level's spheres
+    /// against the object, `shaders/union_count.wgsl`) run on the device; the numbers are the
+    /// same either way. Off by default: the host builds the kernel's row lists, which costs
+    /// more than the host's own count (bunny-256: 0.9 s against 0.27 s), and on a CPU adapter
+    /// (lavapipe) the kernel itself is slower still. Levels whose lists would be too large are
+    /// counted on the host.
     pub fn set_device_counts(&mut self, on: bool) {
         self.device_counts = on;
     }

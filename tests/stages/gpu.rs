@@ -357,7 +357,10 @@ fn union_count_matches_cpu() {
     use hdma::cpu::union_count::{row_lists, union_count};
     let Some(mut gpu) = gpu_or_skip() else { return };
     let (mut rng, seed) = rng("union_count_matches_cpu");
-    // (Off by default on a CPU adapter such as lavapipe: the host counts faster there.)
+    // (Off by default: the host counts faster, see `GpuBackend::set_device_counts`.)
+    assert!(!gpu.device_counts());
+    let empty = gpu.upload(&Grid::new(&[3]).unwrap()).unwrap();
+    assert_eq!(gpu.union_count(&empty, &[[0, 0, 0, 4]]).unwrap(), None);
     gpu.set_device_counts(true);
     let mut grids = cases(&mut rng);
     // Rows of many segments, past the grid's ends too.
@@ -394,6 +397,16 @@ fn union_count_matches_cpu() {
         }
     }
     assert!(dense > 5, "rows reached by many balls at once: {dense}");
+    // Values past the kernel's i32 range, or lists too large: the host counts.
+    let g = Grid::from_fn(&[9, 7, 5], |_| true).unwrap();
+    let gf = gpu.upload(&g).unwrap();
+    for balls in [
+        [[0, 0, 0, 1i64 << 30]],
+        [[i64::MIN, 0, 0, 0]],
+        [[0, 0, 0, 1 << 29]],
+    ] {
+        assert_eq!(gpu.union_count(&gf, &balls).unwrap(), None, "{balls:?}");
+    }
 }
 
 #[test]

@@ -175,9 +175,9 @@ fn random_and_odd_shapes() {
     }
 }
 
-/// The tight trees (and a paper tree) with the fitted levels counted on the device
-/// (`union_count.wgsl`, off by default on a CPU adapter): the same trees as the CPU backend's,
-/// whose counts run on the host.
+/// The tight trees (and a paper tree) with the levels counted on the device
+/// (`union_count.wgsl`, off by default): the same trees as the CPU backend's, whose counts run
+/// on the host.
 #[test]
 fn tight_trees_with_device_counts() {
     let Some(mut g) = gpu_or_skip() else { return };
