@@ -3,7 +3,8 @@
 // level. The host lists each row's balls (src/cpu/union_count.rs, row_lists) and cuts the
 // rows into segments of SEG = 64 points, one workgroup each; one thread per point tests the
 // balls of its row, and the workgroup adds up its segment's counts. Twin of src/cpu/union_count.rs::union_count_segment,
-// with the same i32 arithmetic (the host keeps every value below 2^30).
+// with the same i32 arithmetic (the host keeps centres below 2^29 and squared radii below
+// 2^30, so FQ·x − cx stays below 2^31, and dx² is formed only for dx ≤ rx ≤ 2^15).
 // Bindings: object (the field's bits, voxel v at bit v % 32 of word v / 32; read), rows (4 i32
 // per row: y, z, first, count; read), list (5 i32 per entry: cx, rem = r2 − dy² − dz²,
 // rx ≥ √rem, the entry's x range a..=b; read), segs (3 i32 per segment: row, x0, x1; read),

@@ -4,6 +4,7 @@
 //! ([`RowLists`], made on the host by [`row_lists`], rows cut into segments of [`SEG`] points);
 //! [`union_count`] walks them segment by segment, point by point, as the threads of
 //! `shaders/union_count.wgsl` do, with the same i32 arithmetic.
+use crate::tree::lattice::{isqrt, FBall};
 use crate::volume::Grid;
 
 /// Voxel units per 1/Q step of a centre (`crate::tree::lattice::Q`; the kernel's `FQ`).
@@ -30,8 +31,8 @@ pub struct RowLists {
     pub rows: Vec<i32>,
     /// Per (row, ball), in increasing `a` along each row: the centre's x (1/Q voxel),
     /// `rem = r2 − dy² − dz²` (what is left of the squared radius in the row, ≥ 0), `rx ≥ √rem`
-    /// (so that `|dx| ≤ rx` keeps `dx²` within i32) and the x range `a..=b` that holds the
-    /// ball's points of the row.
+    /// (so that `|dx| ≤ rx` keeps `dx²` within i32) and the x range `a..=b` of the ball's
+    /// points in the row.
     pub list: Vec<i32>,
     /// Segments of at most [`SEG`] points covering each row's extent: `row, x0, x1`.
     pub segs: Vec<i32>,
@@ -54,19 +55,8 @@ impl RowLists {
 
 /// ⌈√n⌉ for 0 ≤ n.
 fn ceil_sqrt(n: i64) -> i64 {
-    let mut r = (n as f64).sqrt() as i64;
-    while r * r > n {
-        r -= 1;
-    }
-    while r * r < n {
-        r += 1;
-    }
-    r
-}
-
-/// ⌈a / b⌉ and ⌊a / b⌋ for b > 0.
-fn div_ceil(a: i64, b: i64) -> i64 {
-    -((-a).div_euclid(b))
+    let r = isqrt(n);
+    r + (r * r < n) as i64
 }
 
 /// The row lists of `balls` (`[cx, cy, cz, r2]`, 1/Q units; axes from `d` on are 0) in a
@@ -92,30 +82,21 @@ pub fn row_lists(d: usize, balls: &[[i64; 4]]) -> Option<RowLists> {
     if estimate > MAX_ENTRIES as f64 {
         return None;
     }
-    // (row, ball) pairs: every row (y, z) whose line the ball reaches.
-    let mut pairs: Vec<(i32, i32, u32)> = Vec::new();
+    // (row, ball) pairs with the ball's exact x range in the row: every row (y, z) that holds
+    // lattice points of the ball, from the host count's own row stepping.
+    let mut pairs: Vec<(i32, i32, u32, i32, i32)> = Vec::new();
     for (i, b) in balls.iter().enumerate() {
-        if b[3] < 0 {
-            continue;
-        }
-        let r = ceil_sqrt(b[3]);
-        let span = |a: usize| {
-            if a < d {
-                (div_ceil(b[a] - r, q), (b[a] + r).div_euclid(q))
-            } else {
-                (0, 0)
-            }
+        let f = FBall {
+            c: [b[0], b[1], b[2]],
+            r2: b[3],
         };
-        let (y0, y1) = span(1);
-        let (z0, z1) = span(2);
+        let Some((z0, z1)) = f.z_span(d) else {
+            continue;
+        };
         for z in z0..=z1 {
-            let dz = q * z - b[2];
-            for y in y0..=y1 {
-                let dy = q * y - b[1];
-                if dy * dy + dz * dz <= b[3] {
-                    pairs.push((z as i32, y as i32, i as u32));
-                }
-            }
+            f.plane_rows(d, z, 1, |y, a, e| {
+                pairs.push((z as i32, y as i32, i as u32, a as i32, e as i32))
+            });
         }
     }
     pairs.sort_unstable();
@@ -124,13 +105,11 @@ pub fn row_lists(d: usize, balls: &[[i64; 4]]) -> Option<RowLists> {
     for row in pairs.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
         let (z, y) = (row[0].0 as i64, row[0].1 as i64);
         row_entries.clear();
-        for &(_, _, i) in row {
+        for &(_, _, i, a, e) in row {
             let b = balls[i as usize];
             let (dy, dz) = (q * y - b[1], q * z - b[2]);
             let rem = b[3] - dy * dy - dz * dz;
-            let rx = ceil_sqrt(rem);
-            let (a, e) = (div_ceil(b[0] - rx, q), (b[0] + rx).div_euclid(q));
-            row_entries.push([b[0] as i32, rem as i32, rx as i32, a as i32, e as i32]);
+            row_entries.push([b[0] as i32, rem as i32, ceil_sqrt(rem) as i32, a, e]);
         }
         row_entries.sort_unstable_by_key(|e| (e[3], e[4]));
         // Segments over the merged ranges of the row's balls only (not the gaps between).

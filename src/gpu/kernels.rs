@@ -296,7 +296,8 @@ kernels! {
         bits: Ch U32 R,
         counts: Pl AtomicU32 W,
     }
-    /// Lattice points and object voxels inside a union of free-centred balls, per listed row.
+    /// Lattice points and object voxels inside a union of free-centred balls, per 64-point
+    /// segment of the rows the balls reach.
     UnionCount("union_count", "main", Volume) {
         object: Ch U32 R,
         rows: Pl I32 R,

@@ -33,14 +33,18 @@ pub(crate) fn union_count(
     }
 }
 
+/// The i32 lists as the u32 words a plain buffer holds (no copy).
+fn words(v: &[i32]) -> &[u32] {
+    bytemuck::cast_slice(v)
+}
+
 fn count(rt: &mut Runtime, object: &GpuField, lists: &RowLists) -> Result<(u64, u64)> {
-    let words = |v: &[i32]| -> Vec<u32> { v.iter().map(|&x| x as u32).collect() };
     rt.scoped(|rt| {
         let n = lists.segments();
         let mut rec = rt.recorder(&object.dims);
-        let rows = rt.plain_init(&words(&lists.rows), "hdma union rows")?;
-        let list = rt.plain_init(&words(&lists.list), "hdma union list")?;
-        let segs = rt.plain_init(&words(&lists.segs), "hdma union segments")?;
+        let rows = rt.plain_init(words(&lists.rows), "hdma union rows")?;
+        let list = rt.plain_init(words(&lists.list), "hdma union list")?;
+        let segs = rt.plain_init(words(&lists.segs), "hdma union segments")?;
         let out = rt.plain(2 * n, "hdma union counts")?;
         let p = Params {
             dout: dims4(dims3(&object.dims)),
