@@ -442,7 +442,8 @@ pub fn build_with<B: Backend>(
     }
 
     // Errors per level over the whole lattice, and the coverage check (G1) that must hold:
-    // on the backend where it counts the spheres itself (the GPU), else on the host.
+    // on the backend where it counts the spheres itself (the GPU, when asked:
+    // `GpuBackend::set_device_counts`), else on the host.
     let t = Instant::now();
     let mut out_levels = Vec::with_capacity(levels.len());
     let mut exact = Vec::with_capacity(levels.len());
