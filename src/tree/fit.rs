@@ -92,6 +92,35 @@ impl Pts {
     }
 }
 
+impl Unit {
+    /// The union of the leaf sets `ids` as one unit, held by `ball` (which must hold them):
+    /// a finer level's set, as the smallest piece a coarser level's sets are made of.
+    pub fn union_of(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
+        let mut u = Unit {
+            ball,
+            pts: Pts::default(),
+            lo: [i64::MAX; 3],
+            hi: [i64::MIN; 3],
+            count: 0,
+            sum: [0; 3],
+        };
+        for &k in ids {
+            let v = &units[k as usize];
+            // (The farthest voxel of a union is the farthest voxel of one of its sets.)
+            u.pts.x.extend_from_slice(&v.pts.x);
+            u.pts.y.extend_from_slice(&v.pts.y);
+            u.pts.z.extend_from_slice(&v.pts.z);
+            u.count += v.count;
+            for a in 0..3 {
+                u.lo[a] = u.lo[a].min(v.lo[a]);
+                u.hi[a] = u.hi[a].max(v.hi[a]);
+                u.sum[a] += v.sum[a];
+            }
+        }
+        u
+    }
+}
+
 /// The leaf sets from each object voxel's leaf `cl` (leaf balls `balls`).
 pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
     let n = balls.len();

@@ -15,7 +15,9 @@ use std::hash::{Hash, Hasher};
 use std::sync::Mutex;
 
 mod cover;
+mod regroup;
 use cover::cover_pieces;
+use regroup::{regroup, relocate};
 
 /// One recorded level.
 pub struct Snapshot {
@@ -470,6 +472,19 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
 /// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
 const FULL_EFFORT: usize = 1024;
 
+/// Levels of at most this many spheres also get the moves out of the Lloyd minimum
+/// ([`relocate`], up to `MOVES` per set cut): measured on nine shapes (Al.100, bunny-128,
+/// dragon-128, six 64³ volumes) 6 % less excess at 8 and at 64 spheres (up to 17 %: Al.100 and
+/// octa-flower at 8) for 2 % more at 512 (the finer cuts of the moved sets) and about twice the
+/// build time at 64³–128³. Only at 8 spheres: up to 16 % more at 64.
+const RELOCATE: usize = 64;
+const MOVES: usize = 3;
+
+/// Levels of at most this many spheres are moved once more as unions of the finished level
+/// below ([`regroup`]; 1.3 % less excess at 8 spheres on the same nine shapes, for next to
+/// nothing).
+const REGROUP: usize = 8;
+
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
 /// (ascending). `after(i, n)` hears each recorded level; once `cancelled()`, the sets stop
 /// splitting and the levels so far come back (the caller reports the cancellation).
@@ -544,7 +559,12 @@ pub fn divide(
                     })
                     .collect();
                 // The first way of the least excess, as in a sequential scan.
-                scored.into_iter().min_by_key(|t| t.0).expect("one way").1
+                let g = scored.into_iter().min_by_key(|t| t.0).expect("one way").1;
+                if full && g.len() >= 3 && k <= RELOCATE {
+                    relocate(obj, units, g.clone(), MOVES).unwrap_or(g)
+                } else {
+                    g
+                }
             })
             .collect();
         alive = groups.into_iter().flatten().collect();
@@ -563,5 +583,6 @@ pub fn divide(
         units.forget();
         after(out.len() - 1, alive.len());
     }
+    regroup(obj, units.list, &mut out, REGROUP, cancelled);
     out
 }
