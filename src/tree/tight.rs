@@ -80,7 +80,8 @@ pub(super) fn levels<B: Backend>(
     let token = rep.token();
     let cancelled = move || token.as_ref().is_some_and(|t| t.is_cancelled());
     let levels_to_divide = sizes.len().max(1);
-    let mut snaps = divide(objects, &units, &sizes, &cancelled, &mut |i, n| {
+    let moves = !opts.nested;
+    let mut snaps = divide(objects, &units, &sizes, moves, &cancelled, &mut |i, n| {
         let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
         // A cancellation shows through `cancelled` and the check below.
         let _ = rep.say(

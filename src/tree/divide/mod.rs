@@ -479,6 +479,10 @@ const FULL_EFFORT: usize = 1024;
 /// build time at 64³–128³. Only at 8 spheres: up to 16 % more at 64.
 const RELOCATE: usize = 64;
 const MOVES: usize = 3;
+/// Above 8 spheres, only the moves that drop one of the `TRIES` siblings whose sets the others
+/// need to grow least to hold (the 8-sphere level tries every sibling): a fifth less build time
+/// for 2 % more excess at 64 spheres, measured on the same nine shapes.
+const TRIES: usize = 4;
 
 /// Levels of at most this many spheres are moved once more as unions of the finished level
 /// below ([`regroup`]; 1.3 % less excess at 8 spheres on the same nine shapes, for next to
@@ -486,12 +490,15 @@ const MOVES: usize = 3;
 const REGROUP: usize = 8;
 
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
-/// (ascending). `after(i, n)` hears each recorded level; once `cancelled()`, the sets stop
+/// (ascending), with the moves out of the Lloyd minimum when `moves` (they are scored by the
+/// fitted spheres, which `--nested` spheres are not: measured there, they help at 8 spheres on
+/// Al.100 and cost up to 17 % at 64 on bunny-128). `after(i, n)` hears each recorded level; once `cancelled()`, the sets stop
 /// splitting and the levels so far come back (the caller reports the cancellation).
 pub fn divide(
     obj: &Objects,
     units: &[Unit],
     targets: &[usize],
+    moves: bool,
     cancelled: &(dyn Fn() -> bool + Sync),
     after: &mut dyn FnMut(usize, usize),
 ) -> Vec<Snapshot> {
@@ -560,8 +567,15 @@ pub fn divide(
                     .collect();
                 // The first way of the least excess, as in a sequential scan.
                 let g = scored.into_iter().min_by_key(|t| t.0).expect("one way").1;
-                if full && g.len() >= 3 && k <= RELOCATE {
-                    relocate(obj, units, g.clone(), MOVES).unwrap_or(g)
+                if moves && full && g.len() >= 3 && k <= RELOCATE {
+                    relocate(
+                        obj,
+                        units,
+                        g.clone(),
+                        MOVES,
+                        if k <= 8 { usize::MAX } else { TRIES },
+                    )
+                    .unwrap_or(g)
                 } else {
                     g
                 }
@@ -583,6 +597,8 @@ pub fn divide(
         units.forget();
         after(out.len() - 1, alive.len());
     }
-    regroup(obj, units.list, &mut out, REGROUP, cancelled);
+    if moves {
+        regroup(obj, units.list, &mut out, REGROUP, cancelled);
+    }
     out
 }

@@ -69,7 +69,7 @@ pub(super) fn regroup(
                     searched: true,
                 })
                 .collect();
-            let Some(moved) = relocate(obj, &atoms, nodes, super::MOVES) else {
+            let Some(moved) = relocate(obj, &atoms, nodes, super::MOVES, usize::MAX) else {
                 continue;
             };
             for (&i, n) in slots.iter().zip(moved) {
@@ -89,19 +89,34 @@ pub(super) fn regroup(
     }
 }
 
-/// The siblings after the best moves, or `None` when no move lowers their union excess.
+/// The siblings after the best of the moves from up to `tries` of them, `moves` times at most,
+/// or `None` when no move lowers their union excess.
 pub(super) fn relocate(
     obj: &Objects,
     atoms: &Units,
     start: Vec<Node>,
     moves: usize,
+    tries: usize,
 ) -> Option<Vec<Node>> {
     let balls = |g: &[Node]| g.iter().map(|n| n.ball).collect::<Vec<FBall>>();
     let mut best = union_excess(obj, &balls(&start));
     let mut cur = start;
     let mut changed = false;
     for _ in 0..moves {
-        let tries: Vec<(u64, Vec<Node>)> = (0..cur.len())
+        let pick: Vec<usize> = if tries >= cur.len() {
+            (0..cur.len()).collect()
+        } else {
+            // The siblings whose sets the others need to grow least to hold.
+            let mut order: Vec<(i64, usize)> = (0..cur.len())
+                .into_par_iter()
+                .map(|i| (growth(atoms, &cur, i), i))
+                .collect();
+            order.sort_unstable();
+            let mut pick: Vec<usize> = order[..tries].iter().map(|t| t.1).collect();
+            pick.sort_unstable();
+            pick
+        };
+        let made: Vec<(u64, Vec<Node>)> = pick
             .into_par_iter()
             .filter_map(|i| {
                 let g = drop_and_split(obj, atoms, &cur, i)?;
@@ -109,7 +124,7 @@ pub(super) fn relocate(
             })
             .collect();
         // The first try of the least excess, as in a sequential scan.
-        let Some((e, g)) = tries.into_iter().min_by_key(|t| t.0) else {
+        let Some((e, g)) = made.into_iter().min_by_key(|t| t.0) else {
             break;
         };
         if e >= best {
@@ -120,6 +135,25 @@ pub(super) fn relocate(
         changed = true;
     }
     changed.then_some(cur)
+}
+
+/// How much (squared radius, 1/Q² units) some other sibling must grow to hold the worst-held
+/// of sibling `i`'s sets.
+fn growth(atoms: &Units, cur: &[Node], i: usize) -> i64 {
+    cur[i]
+        .units
+        .iter()
+        .map(|&a| {
+            let p = &atoms[a as usize].pts;
+            cur.iter()
+                .enumerate()
+                .filter(|&(j, _)| j != i)
+                .map(|(_, n)| max_dist2(p, n.ball.c) - n.ball.r2)
+                .min()
+                .unwrap_or(i64::MAX)
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 /// Sibling `i` dropped (its sets to the siblings that need to grow least to hold them), the
@@ -173,4 +207,132 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
     refine(obj, atoms, &mut g);
     g.sort_by_key(|n| n.units[0]);
     Some(g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::divide;
+    use crate::tree::fit::units;
+    use crate::tree::lattice::{dist2, union_counts, FBall, Q};
+    use crate::tree::objects::Objects;
+    use crate::volume::Grid;
+
+    /// A shape of a few random balls in a 28³ grid, its voxels in leaf sets of 4³ blocks (each
+    /// held by a ball around its block), and the leaf set of each voxel in object order.
+    fn shape(seed: u64) -> (Objects, Vec<u32>, Vec<FBall>) {
+        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut next = |m: u64| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s % m
+        };
+        let balls: Vec<([i64; 3], i64)> = (0..3 + next(4))
+            .map(|_| {
+                let c = [0; 3].map(|_: i64| 6 + next(16) as i64);
+                (c, (2 + next(5) as i64).pow(2))
+            })
+            .collect();
+        let grid = Grid::from_fn(&[28, 28, 28], |v| {
+            let v = v.map(|x| x as i64);
+            balls
+                .iter()
+                .any(|&(c, r2)| (0..3).map(|a| (v[a] - c[a]).pow(2)).sum::<i64>() <= r2)
+        })
+        .unwrap();
+        let obj = Objects::from_grid(&grid);
+        let block = |x: i64, y: i64, z: i64| (x / 4 + 7 * (y / 4) + 49 * (z / 4)) as u32;
+        let mut leaf_of = Vec::new();
+        for r in 0..obj.rows() {
+            let (y, z) = obj.row_yz(r);
+            for i in obj.row(r) {
+                leaf_of.push(block(obj.xs[i] as i64, y, z));
+            }
+        }
+        // Block centres (1/Q voxel) and the squared reach of their corners.
+        let leaf_balls: Vec<FBall> = (0..343u32)
+            .map(|b| {
+                let (x, y, z) = (b % 7, b / 7 % 7, b / 49);
+                FBall {
+                    c: [x, y, z].map(|a| (4 * a as i64) * Q + 3 * Q / 2),
+                    r2: 3 * (3 * Q / 2).pow(2),
+                }
+            })
+            .collect();
+        // Leaf sets numbered by first appearance, without the empty blocks.
+        let mut id = vec![u32::MAX; 343];
+        let mut used = Vec::new();
+        for l in &mut leaf_of {
+            if id[*l as usize] == u32::MAX {
+                id[*l as usize] = used.len() as u32;
+                used.push(leaf_balls[*l as usize]);
+            }
+            *l = id[*l as usize];
+        }
+        (obj, leaf_of, used)
+    }
+
+    #[test]
+    fn moves_keep_the_levels_nested_and_covering_and_never_loosen_8_spheres() {
+        let mut better = 0;
+        for seed in 1..=12 {
+            let (obj, leaf_of, leaf_balls) = shape(seed);
+            let us = units(&obj, &leaf_of, &leaf_balls);
+            let n = us.len() as u32;
+            let run = |moves| divide(&obj, &us, &[1, 8, 64], moves, &|| false, &mut |_, _| {});
+            let (with, without) = (run(true), run(false));
+            for (l, s) in with.iter().enumerate() {
+                // A partition of the leaf sets, each part inside its parent's.
+                let mut seen = vec![false; n as usize];
+                for (i, set) in s.units.iter().enumerate() {
+                    for &u in set {
+                        assert!(!seen[u as usize], "seed {seed} level {l}: leaf set twice");
+                        seen[u as usize] = true;
+                        if l > 0 {
+                            assert!(with[l - 1].units[s.parent[i] as usize].contains(&u));
+                        }
+                    }
+                }
+                assert!(
+                    seen.iter().all(|&b| b),
+                    "seed {seed} level {l}: leaf set lost"
+                );
+                // Every voxel in the sphere of its set.
+                let mut set_of = vec![0usize; n as usize];
+                for (i, set) in s.units.iter().enumerate() {
+                    for &u in set {
+                        set_of[u as usize] = i;
+                    }
+                }
+                let mut k = 0;
+                for r in 0..obj.rows() {
+                    let (y, z) = obj.row_yz(r);
+                    for i in obj.row(r) {
+                        let b = s.balls[set_of[leaf_of[k] as usize]];
+                        let v = [obj.xs[i] as i64, y, z];
+                        assert!(
+                            dist2(v, b.c) <= b.r2,
+                            "seed {seed} level {l}: voxel outside"
+                        );
+                        k += 1;
+                    }
+                }
+            }
+            // The 8-sphere level is cut the same way with and without the moves, which are
+            // kept only when they lower its union excess.
+            let excess = |s: &super::Snapshot| {
+                let (lat, inobj) = union_counts(&obj, &s.balls);
+                lat - inobj
+            };
+            if with.len() > 1 && without.len() > 1 {
+                let (a, b) = (excess(&with[1]), excess(&without[1]));
+                assert!(
+                    a <= b,
+                    "seed {seed}: 8 spheres {a} with the moves, {b} without"
+                );
+                better += usize::from(a < b);
+            }
+        }
+        assert!(better > 0, "the moves never lowered the excess");
+    }
 }
