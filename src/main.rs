@@ -46,6 +46,14 @@ enum Command {
 }
 
 fn main() {
+    // Rust starts with SIGPIPE ignored, so a print into a closed pipe (`hdma build … -v 2>&1 |
+    // head -1`) would panic; with the default the process ends quietly, as other Unix tools do
+    // (outputs are written to a temporary file and renamed, so none is left half-written).
+    #[cfg(unix)]
+    // SAFETY: before any thread starts; SIG_DFL is a valid disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     backend::quiet_vulkan_loader();
     let cli = Cli::parse();
     match run(cli) {

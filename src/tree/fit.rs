@@ -106,6 +106,8 @@ impl Unit {
         };
         for &k in ids {
             let v = &units[k as usize];
+            // The farthest-voxel scans skip a unit by its ball: the ball must hold it.
+            debug_assert!((0..v.pts.x.len()).all(|i| dist2(v.pts.voxel(i), ball.c) <= ball.r2));
             // (The farthest voxel of a union is the farthest voxel of one of its sets.)
             u.pts.x.extend_from_slice(&v.pts.x);
             u.pts.y.extend_from_slice(&v.pts.y);

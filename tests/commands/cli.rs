@@ -955,3 +955,47 @@ fn backend_auto_takes_the_faster_backend() {
         assert!(why[0].starts_with("hdma: backend auto: gpu: "), "{err}");
     }
 }
+
+/// A reader that closes the pipe early (`hdma build … -v 2>&1 | head -1`) ends the process as
+/// it ends other Unix tools (SIGPIPE), never with a panic (exit 101) and no output file.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_is_not_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tree.json");
+    for closed in ["stdout", "stderr"] {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_hdma"));
+        c.args([
+            "build",
+            "--shape",
+            "torus:48",
+            "--backend",
+            "cpu",
+            "-v",
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::null());
+        let pipe = || Stdio::piped();
+        if closed == "stdout" {
+            c.stdout(pipe()).stderr(Stdio::null());
+        } else {
+            c.stderr(pipe()).stdout(Stdio::null());
+        }
+        let mut child = c.spawn().unwrap();
+        // Close the read end before the build prints anything.
+        drop(child.stdout.take());
+        drop(child.stderr.take());
+        let st = child.wait().unwrap();
+        assert_ne!(st.code(), Some(101), "{closed} closed: a panic ({st:?})");
+        // Either the build printed into the closed pipe and ended by SIGPIPE, or it printed
+        // nothing there and finished.
+        assert!(
+            st.signal() == Some(libc::SIGPIPE) || st.success(),
+            "{closed} closed: {st:?}"
+        );
+        let _ = std::fs::remove_file(&out);
+    }
+}

@@ -3,9 +3,10 @@
 //! most excess, and the partition is recorded whenever it reaches the next level's size
 //! (1, B, B², …, or an exact budget). Each split is a 2-means of the leaf sets refined by power
 //! (a set goes to the half that needs to grow least to hold it); at each recorded level the
-//! sets may move between siblings (Lloyd rounds). Every level's sets are unions of the finer
-//! level's sets, so each voxel's chain of spheres contains it (G2p), and each sphere is fitted
-//! to its own voxels (G1).
+//! sets may move between siblings (Lloyd rounds), and the coarse levels try moves out of the
+//! Lloyd minimum (`regroup.rs`). Every level's sets are unions of the finer level's sets, so
+//! each voxel's chain of spheres contains it (G2p), and each sphere is fitted to its own
+//! voxels (G1).
 use super::fit::{fit_parent, max_dist2, Counts, Unit};
 use super::lattice::{pair_counts, union_counts, FBall, Q};
 use super::objects::Objects;
@@ -473,27 +474,36 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
 const FULL_EFFORT: usize = 1024;
 
 /// Levels of at most this many spheres also get the moves out of the Lloyd minimum
-/// ([`relocate`], up to `MOVES` per set cut): measured on nine shapes (Al.100, bunny-128,
-/// dragon-128, six 64³ volumes) 6 % less excess at 8 and at 64 spheres (up to 17 %: Al.100 and
-/// octa-flower at 8) for 2 % more at 512 (the finer cuts of the moved sets) and about twice the
-/// build time at 64³–128³. Only at 8 spheres: up to 16 % more at 64.
+/// ([`relocate`], at most `MOVES` moves per set cut). Measured on nine shapes (Al.100,
+/// bunny-128, dragon-128, six 64³ volumes): 6 % less excess at 8 and at 64 spheres (up to 17 %:
+/// Al.100 and octa-flower at 8) for 2 % more at 512 (the finer cuts of the moved sets). With
+/// the moves at the 8-sphere level only, the 64-sphere level, cut from the moved sets, had up to
+/// 16 % more excess. Build time: 1.2–2× (BENCHMARKS.md).
 const RELOCATE: usize = 64;
+// (The moves run after the Lloyd rounds of every way of cutting.)
+const _: () = assert!(RELOCATE <= FULL_EFFORT);
+/// Moves per set cut, at most.
 const MOVES: usize = 3;
-/// Above 8 spheres, only the moves that drop one of the `TRIES` siblings whose sets the others
-/// need to grow least to hold (the 8-sphere level tries every sibling): a fifth less build time
-/// for 2 % more excess at 64 spheres, measured on the same nine shapes.
+/// Levels of at most this many spheres try the move from every sibling.
+const ALL_TRIES: usize = 8;
+/// Finer levels try only the moves that drop one of the `TRIES` siblings whose sets the others
+/// need to grow least to hold: a fifth less build time for 2 % more excess at 64 spheres,
+/// measured on the same nine shapes.
 const TRIES: usize = 4;
 
 /// Levels of at most this many spheres are moved once more as unions of the finished level
 /// below ([`regroup`]; 1.3 % less excess at 8 spheres on the same nine shapes, for next to
-/// nothing).
+/// nothing). When the finest level asked for is such a level (a budget of at most 8 spheres,
+/// a small object), a finer level is cut for it and dropped, so that a budget of 8 gets the
+/// tree's own level of 8.
 const REGROUP: usize = 8;
 
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
 /// (ascending), with the moves out of the Lloyd minimum when `moves` (they are scored by the
 /// fitted spheres, which `--nested` spheres are not: measured there, they help at 8 spheres on
-/// Al.100 and cost up to 17 % at 64 on bunny-128). `after(i, n)` hears each recorded level; once `cancelled()`, the sets stop
-/// splitting and the levels so far come back (the caller reports the cancellation).
+/// Al.100 and cost up to 17 % at 64 on bunny-128). `after(i, n)` hears each recorded level;
+/// once `cancelled()`, the sets stop splitting and the levels so far come back (the caller
+/// reports the cancellation).
 pub fn divide(
     obj: &Objects,
     units: &[Unit],
@@ -510,7 +520,15 @@ pub fn divide(
     let all: Vec<u32> = (0..units.len() as u32).collect();
     let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
     let mut out: Vec<Snapshot> = Vec::new();
-    for &k in targets {
+    // The finer level cut only for the regroup (see `REGROUP`): the last step of `targets`
+    // once more, at least twice as many sets.
+    let hidden = match *targets {
+        [.., p, t] if moves && (2..=REGROUP).contains(&t) && t < units.len() => {
+            Some((t * (t / p.max(1)).max(2)).min(units.len()))
+        }
+        _ => None,
+    };
+    for &k in targets.iter().chain(&hidden) {
         if cancelled() {
             break;
         }
@@ -567,15 +585,10 @@ pub fn divide(
                     .collect();
                 // The first way of the least excess, as in a sequential scan.
                 let g = scored.into_iter().min_by_key(|t| t.0).expect("one way").1;
-                if moves && full && g.len() >= 3 && k <= RELOCATE {
-                    relocate(
-                        obj,
-                        units,
-                        g.clone(),
-                        MOVES,
-                        if k <= 8 { usize::MAX } else { TRIES },
-                    )
-                    .unwrap_or(g)
+                // (Two pieces: dropping one and splitting the other is the cut again.)
+                if moves && g.len() >= 3 && k <= RELOCATE {
+                    let tries = if k <= ALL_TRIES { usize::MAX } else { TRIES };
+                    relocate(obj, units, g, MOVES, tries).0
                 } else {
                     g
                 }
@@ -595,10 +608,13 @@ pub fn divide(
             n.anc = i as u32;
         }
         units.forget();
-        after(out.len() - 1, alive.len());
+        if out.len() <= targets.len() {
+            after(out.len() - 1, alive.len());
+        }
     }
     if moves {
         regroup(obj, units.list, &mut out, REGROUP, cancelled);
     }
+    out.truncate(targets.len());
     out
 }

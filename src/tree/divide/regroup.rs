@@ -4,7 +4,8 @@
 //! the worst remaining one in two and runs the siblings' Lloyd rounds again; of the moves from
 //! each sibling the best is kept, again and again, while the siblings' union excess falls
 //! ([`relocate`]). Once every level is cut, the coarsest levels are moved once more with the
-//! finished level below as their smallest pieces, so that it stays nested in them ([`regroup`]).
+//! finished level below as their smallest pieces, so that each of its sets stays inside one of
+//! theirs ([`regroup`]).
 use super::{make, refine, split, union_excess, Node, Snapshot, Units};
 use crate::tree::fit::{max_dist2, Counts, Unit};
 use crate::tree::lattice::FBall;
@@ -54,6 +55,8 @@ pub(super) fn regroup(
             }
         }
         for (anc, slots) in groups {
+            // (Two siblings too: their union split from whole finer sets is not the cut the
+            // division made from leaf sets.)
             if slots.len() < 2 || cancelled() {
                 continue;
             }
@@ -69,9 +72,10 @@ pub(super) fn regroup(
                     searched: true,
                 })
                 .collect();
-            let Some(moved) = relocate(obj, &atoms, nodes, super::MOVES, usize::MAX) else {
+            let (moved, changed) = relocate(obj, &atoms, nodes, super::MOVES, usize::MAX);
+            if !changed {
                 continue;
-            };
+            }
             for (&i, n) in slots.iter().zip(moved) {
                 coarse.balls[i] = n.ball;
                 let mut leaf: Vec<u32> = n
@@ -90,14 +94,14 @@ pub(super) fn regroup(
 }
 
 /// The siblings after the best of the moves from up to `tries` of them, `moves` times at most,
-/// or `None` when no move lowers their union excess.
+/// and whether any move was kept (only one that lowers their union excess is).
 pub(super) fn relocate(
     obj: &Objects,
     atoms: &Units,
     start: Vec<Node>,
     moves: usize,
     tries: usize,
-) -> Option<Vec<Node>> {
+) -> (Vec<Node>, bool) {
     let balls = |g: &[Node]| g.iter().map(|n| n.ball).collect::<Vec<FBall>>();
     let mut best = union_excess(obj, &balls(&start));
     let mut cur = start;
@@ -134,7 +138,7 @@ pub(super) fn relocate(
         cur = g;
         changed = true;
     }
-    changed.then_some(cur)
+    (cur, changed)
 }
 
 /// How much (squared radius, 1/Q² units) some other sibling must grow to hold the worst-held
@@ -185,9 +189,13 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
             s.sort_unstable();
             if s == n.units {
                 Node {
+                    units: s,
+                    ball: n.ball,
+                    own: n.own,
+                    anc: n.anc,
                     split: None,
                     tried: false,
-                    ..(*n).clone()
+                    searched: n.searched,
                 }
             } else {
                 make(obj, atoms, s, n.anc, true)
@@ -211,11 +219,13 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
 
 #[cfg(test)]
 mod tests {
-    use super::super::divide;
+    use super::super::{divide, Snapshot};
+    use super::relocate;
     use crate::tree::fit::units;
     use crate::tree::lattice::{dist2, union_counts, FBall, Q};
     use crate::tree::objects::Objects;
     use crate::volume::Grid;
+    use std::sync::Mutex;
 
     /// A shape of a few random balls in a 28³ grid, its voxels in leaf sets of 4³ blocks (each
     /// held by a ball around its block), and the leaf set of each voxel in object order.
@@ -272,67 +282,147 @@ mod tests {
         (obj, leaf_of, used)
     }
 
+    /// Every level a partition of the leaf sets into non-empty sets, each set the union of its
+    /// children's (the finer level's sets whose parent it is), every voxel in its set's sphere.
+    fn check_levels(obj: &Objects, leaf_of: &[u32], n: usize, snaps: &[Snapshot], what: &str) {
+        for (l, s) in snaps.iter().enumerate() {
+            assert_eq!(s.units.len(), s.balls.len(), "{what} level {l}");
+            let mut seen = vec![false; n];
+            let mut set_of = vec![0usize; n];
+            for (i, set) in s.units.iter().enumerate() {
+                assert!(!set.is_empty(), "{what} level {l}: an empty set");
+                for &u in set {
+                    assert!(!seen[u as usize], "{what} level {l}: leaf set twice");
+                    seen[u as usize] = true;
+                    set_of[u as usize] = i;
+                }
+            }
+            assert!(seen.iter().all(|&b| b), "{what} level {l}: leaf set lost");
+            if let Some(f) = snaps.get(l + 1) {
+                assert_eq!(f.parent.len(), f.units.len(), "{what} level {}", l + 1);
+                let mut union: Vec<Vec<u32>> = vec![Vec::new(); s.units.len()];
+                for (j, set) in f.units.iter().enumerate() {
+                    union[f.parent[j] as usize].extend(set);
+                }
+                for (i, mut u) in union.into_iter().enumerate() {
+                    u.sort_unstable();
+                    let mut own = s.units[i].clone();
+                    own.sort_unstable();
+                    assert_eq!(u, own, "{what} level {l} set {i}: not its children's union");
+                }
+            }
+            let mut k = 0;
+            for r in 0..obj.rows() {
+                let (y, z) = obj.row_yz(r);
+                for i in obj.row(r) {
+                    let b = s.balls[set_of[leaf_of[k] as usize]];
+                    let v = [obj.xs[i] as i64, y, z];
+                    assert!(dist2(v, b.c) <= b.r2, "{what} level {l}: voxel outside");
+                    k += 1;
+                }
+            }
+        }
+    }
+
+    fn excess(obj: &Objects, balls: &[FBall]) -> u64 {
+        let (lat, inobj) = union_counts(obj, balls);
+        lat - inobj
+    }
+
     #[test]
-    fn moves_keep_the_levels_nested_and_covering_and_never_loosen_8_spheres() {
+    fn moves_keep_the_levels_refining_and_covering_and_never_loosen_the_roots_children() {
         let mut better = 0;
         for seed in 1..=12 {
             let (obj, leaf_of, leaf_balls) = shape(seed);
             let us = units(&obj, &leaf_of, &leaf_balls);
-            let n = us.len() as u32;
-            let run = |moves| divide(&obj, &us, &[1, 8, 64], moves, &|| false, &mut |_, _| {});
-            let (with, without) = (run(true), run(false));
-            for (l, s) in with.iter().enumerate() {
-                // A partition of the leaf sets, each part inside its parent's.
-                let mut seen = vec![false; n as usize];
-                for (i, set) in s.units.iter().enumerate() {
-                    for &u in set {
-                        assert!(!seen[u as usize], "seed {seed} level {l}: leaf set twice");
-                        seen[u as usize] = true;
-                        if l > 0 {
-                            assert!(with[l - 1].units[s.parent[i] as usize].contains(&u));
-                        }
-                    }
-                }
-                assert!(
-                    seen.iter().all(|&b| b),
-                    "seed {seed} level {l}: leaf set lost"
-                );
-                // Every voxel in the sphere of its set.
-                let mut set_of = vec![0usize; n as usize];
-                for (i, set) in s.units.iter().enumerate() {
-                    for &u in set {
-                        set_of[u as usize] = i;
-                    }
-                }
-                let mut k = 0;
-                for r in 0..obj.rows() {
-                    let (y, z) = obj.row_yz(r);
-                    for i in obj.row(r) {
-                        let b = s.balls[set_of[leaf_of[k] as usize]];
-                        let v = [obj.xs[i] as i64, y, z];
-                        assert!(
-                            dist2(v, b.c) <= b.r2,
-                            "seed {seed} level {l}: voxel outside"
-                        );
-                        k += 1;
-                    }
-                }
-            }
-            // The 8-sphere level is cut the same way with and without the moves, which are
-            // kept only when they lower its union excess.
-            let excess = |s: &super::Snapshot| {
-                let (lat, inobj) = union_counts(&obj, &s.balls);
-                lat - inobj
-            };
+            let n = us.len();
+            let run = |t: &[usize], moves| divide(&obj, &us, t, moves, &|| false, &mut |_, _| {});
+            let (with, without) = (run(&[1, 8, 64], true), run(&[1, 8, 64], false));
+            check_levels(&obj, &leaf_of, n, &with, &format!("seed {seed}"));
+            check_levels(
+                &obj,
+                &leaf_of,
+                n,
+                &without,
+                &format!("seed {seed} no moves"),
+            );
+            // The root's children are cut the same way with and without the moves, which are
+            // kept only when they lower their union excess.
             if with.len() > 1 && without.len() > 1 {
-                let (a, b) = (excess(&with[1]), excess(&without[1]));
+                let (a, b) = (
+                    excess(&obj, &with[1].balls),
+                    excess(&obj, &without[1].balls),
+                );
                 assert!(
                     a <= b,
                     "seed {seed}: 8 spheres {a} with the moves, {b} without"
                 );
                 better += usize::from(a < b);
+                // A budget of 8 gets the same level (regrouped from a finer level cut for it).
+                let budget = run(&[1, 8], true);
+                assert_eq!(budget.len(), 2, "seed {seed}: the finer level is dropped");
+                assert_eq!(budget[1].balls, with[1].balls, "seed {seed}: budget of 8");
+                assert_eq!(budget[1].units, with[1].units, "seed {seed}: budget of 8");
             }
         }
         assert!(better > 0, "the moves never lowered the excess");
+    }
+
+    #[test]
+    fn a_move_is_kept_only_when_it_lowers_the_union_excess() {
+        use super::super::{Node, Units};
+        use crate::tree::fit::Counts;
+        let (mut kept, mut tried) = (0, 0);
+        for seed in 1..=12 {
+            let (obj, leaf_of, leaf_balls) = shape(seed);
+            let us = units(&obj, &leaf_of, &leaf_balls);
+            let snaps = divide(&obj, &us, &[1, 8], false, &|| false, &mut |_, _| {});
+            let Some(level) = snaps.get(1).filter(|s| s.balls.len() >= 3) else {
+                continue;
+            };
+            let units = Units {
+                list: &us,
+                counts: Counts::default(),
+                fits: Mutex::default(),
+            };
+            let start: Vec<Node> = level
+                .units
+                .iter()
+                .zip(&level.balls)
+                .map(|(set, &ball)| Node {
+                    units: set.clone(),
+                    ball,
+                    own: ball.excess(&obj),
+                    anc: 0,
+                    split: None,
+                    tried: false,
+                    searched: true,
+                })
+                .collect();
+            let before = excess(&obj, &level.balls);
+            for tries in [usize::MAX, 2] {
+                let (g, changed) = relocate(&obj, &units, start.clone(), 3, tries);
+                let after = excess(&obj, &g.iter().map(|n| n.ball).collect::<Vec<_>>());
+                tried += 1;
+                if changed {
+                    kept += 1;
+                    assert!(
+                        after < before,
+                        "seed {seed}: kept a move to {after} from {before}"
+                    );
+                    assert_eq!(g.len(), start.len(), "seed {seed}: as many spheres");
+                } else {
+                    let same = g.iter().zip(&start).all(|(a, b)| a.units == b.units);
+                    assert!(
+                        same && g.len() == start.len(),
+                        "seed {seed}: changed, not said"
+                    );
+                }
+            }
+        }
+        assert!(
+            kept > 0 && kept < tried,
+            "kept {kept} of {tried}: the test decides nothing"
+        );
     }
 }
