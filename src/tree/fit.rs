@@ -93,17 +93,22 @@ impl Pts {
 }
 
 impl Unit {
-    /// The union of the leaf sets `ids` as one unit, held by `ball` (which must hold them):
-    /// a finer level's set, as the smallest piece a coarser level's sets are made of.
-    pub fn union_of(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
-        let mut u = Unit {
+    /// A unit of no voxels yet, held by `ball`.
+    fn empty(ball: FBall) -> Unit {
+        Unit {
             ball,
             pts: Pts::default(),
             lo: [i64::MAX; 3],
             hi: [i64::MIN; 3],
             count: 0,
             sum: [0; 3],
-        };
+        }
+    }
+
+    /// The union of the leaf sets `ids` as one unit, held by `ball` (which must hold them):
+    /// a finer level's set, as the smallest piece a coarser level's sets are made of.
+    pub fn union_of(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
+        let mut u = Unit::empty(ball);
         for &k in ids {
             let v = &units[k as usize];
             // The farthest-voxel scans skip a unit by its ball: the ball must hold it.
@@ -154,17 +159,7 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
             out
         })
         .collect();
-    let mut units: Vec<Unit> = balls
-        .iter()
-        .map(|&ball| Unit {
-            ball,
-            pts: Pts::default(),
-            lo: [i64::MAX; 3],
-            hi: [i64::MIN; 3],
-            count: 0,
-            sum: [0; 3],
-        })
-        .collect();
+    let mut units: Vec<Unit> = balls.iter().map(|&ball| Unit::empty(ball)).collect();
     let mut ends: Vec<Vec<[i32; 3]>> = vec![Vec::new(); n];
     for p in parts {
         for (c, q) in p {

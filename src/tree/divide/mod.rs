@@ -260,6 +260,25 @@ fn priority(n: &Node, by_gain: bool) -> i64 {
     }
 }
 
+/// Sibling `n` with the leaf sets `s` (sorted here): as it is when they are its own, else
+/// refitted with the pattern search.
+fn refit(obj: &Objects, units: &Units, mut s: Vec<u32>, n: &Node) -> Node {
+    s.sort_unstable();
+    if s == n.units {
+        Node {
+            units: s,
+            ball: n.ball,
+            own: n.own,
+            anc: n.anc,
+            split: None,
+            tried: false,
+            searched: n.searched,
+        }
+    } else {
+        make(obj, units, s, n.anc, true)
+    }
+}
+
 /// Lloyd rounds among siblings: leaf sets move to the sibling that needs to grow least to hold
 /// them, while the siblings' own excess goes down.
 fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
@@ -309,22 +328,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
         let fresh: Vec<Node> = sets
             .into_par_iter()
             .zip(group.par_iter())
-            .map(|(mut s, n)| {
-                s.sort_unstable();
-                if s == n.units {
-                    Node {
-                        units: s,
-                        ball: n.ball,
-                        own: n.own,
-                        anc: n.anc,
-                        split: None,
-                        tried: false,
-                        searched: n.searched,
-                    }
-                } else {
-                    make(obj, units, s, n.anc, true)
-                }
-            })
+            .map(|(s, n)| refit(obj, units, s, n))
             .collect();
         let balls: Vec<FBall> = fresh.iter().map(|n| n.ball).collect();
         let after = union_excess(obj, &balls);

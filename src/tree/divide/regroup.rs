@@ -6,7 +6,7 @@
 //! ([`relocate`]). Once every level is cut, the coarsest levels are moved once more with the
 //! finished level below as their smallest pieces, so that each of its sets stays inside one of
 //! theirs ([`regroup`]).
-use super::{make, refine, split, union_excess, Node, Snapshot, Units};
+use super::{refine, refit, split, union_excess, Node, Snapshot, Units};
 use crate::tree::fit::{max_dist2, Counts, Unit};
 use crate::tree::lattice::FBall;
 use crate::tree::objects::Objects;
@@ -185,22 +185,7 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
     let mut g: Vec<Node> = sets
         .into_par_iter()
         .zip(others.par_iter())
-        .map(|(mut s, n)| {
-            s.sort_unstable();
-            if s == n.units {
-                Node {
-                    units: s,
-                    ball: n.ball,
-                    own: n.own,
-                    anc: n.anc,
-                    split: None,
-                    tried: false,
-                    searched: n.searched,
-                }
-            } else {
-                make(obj, atoms, s, n.anc, true)
-            }
-        })
+        .map(|(s, n)| refit(obj, atoms, s, n))
         .collect();
     let w = (0..g.len())
         .filter(|&j| g[j].units.len() > 1)
