@@ -7,7 +7,7 @@
 //! Lloyd minimum (`regroup.rs`). Every level's sets are unions of the finer level's sets, so
 //! each voxel's chain of spheres contains it (G2p), and each sphere is fitted to its own
 //! voxels (G1).
-use super::fit::{fit_parent, max_dist2, Counts, Unit};
+use super::fit::{fit_parent, max_dist2, Counts, Pts, Unit};
 use super::lattice::{pair_counts, union_counts, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
@@ -42,6 +42,27 @@ struct Node {
     tried: bool,
     /// The centre went through the pattern search.
     searched: bool,
+}
+
+impl Node {
+    /// How much (squared radius, 1/Q² units) the sphere must grow to hold the points `p`
+    /// (negative: room to spare): the measure by which leaf sets move between siblings.
+    fn growth(&self, p: &Pts) -> i64 {
+        max_dist2(p, self.ball.c) - self.ball.r2
+    }
+}
+
+/// Of the siblings `cands` (index, node), the first in order that needs to grow least to hold
+/// the points `p`.
+fn least_growth<'a>(p: &Pts, cands: impl IntoIterator<Item = (usize, &'a Node)>) -> usize {
+    let mut best: Option<(i64, usize)> = None;
+    for (h, n) in cands {
+        let c = n.growth(p);
+        if best.is_none_or(|b| c < b.0) {
+            best = Some((c, h));
+        }
+    }
+    best.expect("a sibling").1
 }
 
 fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> Node {
@@ -198,12 +219,9 @@ fn split(
     );
     let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
-    let pts: Vec<&super::fit::Pts> = ids.iter().map(|&k| &units[k as usize].pts).collect();
+    let pts: Vec<&Pts> = ids.iter().map(|&k| &units[k as usize].pts).collect();
     for _ in 0..2 {
-        let next: Vec<bool> = pts
-            .iter()
-            .map(|p| max_dist2(p, nb.ball.c) - nb.ball.r2 < max_dist2(p, na.ball.c) - na.ball.r2)
-            .collect();
+        let next: Vec<bool> = pts.iter().map(|p| nb.growth(p) < na.growth(p)).collect();
         if next == side || next.iter().all(|&s| s) || next.iter().all(|&s| !s) {
             break;
         }
@@ -298,18 +316,10 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
         let moved: Vec<(u32, usize)> = owner
             .par_iter()
             .map(|&(u, g)| {
-                let p = &units[u as usize].pts;
-                let cost = |n: &Node| max_dist2(p, n.ball.c) - n.ball.r2;
-                let mut best = (cost(&group[g]), g);
-                for (h, n) in group.iter().enumerate() {
-                    if h != g {
-                        let c = cost(n);
-                        if c < best.0 {
-                            best = (c, h);
-                        }
-                    }
-                }
-                (u, best.1)
+                // Its own sibling first: it stays unless another needs to grow less.
+                let own = std::iter::once((g, &group[g]));
+                let rest = group.iter().enumerate().filter(|&(h, _)| h != g);
+                (u, least_growth(&units[u as usize].pts, own.chain(rest)))
             })
             .collect();
         if moved.iter().zip(&owner).all(|(a, b)| a.1 == b.1) {

@@ -6,8 +6,8 @@
 //! ([`relocate`]). Once every level is cut, the coarsest levels are moved once more with the
 //! finished level below as their smallest pieces, so that each of its sets stays inside one of
 //! theirs ([`regroup`]).
-use super::{refine, refit, split, union_excess, Node, Snapshot, Units};
-use crate::tree::fit::{max_dist2, Counts, Unit};
+use super::{least_growth, refine, refit, split, union_excess, Node, Snapshot, Units};
+use crate::tree::fit::{Counts, Unit};
 use crate::tree::lattice::FBall;
 use crate::tree::objects::Objects;
 use rayon::prelude::*;
@@ -152,7 +152,7 @@ fn growth(atoms: &Units, cur: &[Node], i: usize) -> i64 {
             cur.iter()
                 .enumerate()
                 .filter(|&(j, _)| j != i)
-                .map(|(_, n)| max_dist2(p, n.ball.c) - n.ball.r2)
+                .map(|(_, n)| n.growth(p))
                 .min()
                 .unwrap_or(i64::MAX)
         })
@@ -171,16 +171,8 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
         .collect();
     let mut sets: Vec<Vec<u32>> = others.iter().map(|n| n.units.clone()).collect();
     for &a in &cur[i].units {
-        let p = &atoms[a as usize].pts;
-        let cost = |n: &Node| max_dist2(p, n.ball.c) - n.ball.r2;
-        let mut to = (cost(others[0]), 0);
-        for (h, n) in others.iter().enumerate().skip(1) {
-            let c = cost(n);
-            if c < to.0 {
-                to = (c, h);
-            }
-        }
-        sets[to.1].push(a);
+        let to = least_growth(&atoms[a as usize].pts, others.iter().copied().enumerate());
+        sets[to].push(a);
     }
     let mut g: Vec<Node> = sets
         .into_par_iter()
