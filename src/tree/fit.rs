@@ -9,6 +9,34 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::Mutex;
 
+/// Where a fit's search for the centre starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Start {
+    /// A new set: from the candidates (`c`, the centroid, the box centre, their midpoint, an
+    /// approximate minimum enclosing ball), first step an eighth of the set's box.
+    Cold([i64; 3]),
+    /// A set that changed a little (a Lloyd round, a move): from the centre `c` of its sphere
+    /// before, first step 1/32 of the box, and the other candidates only when `candidates`.
+    Warm {
+        /// The centre before (1/Q voxel).
+        c: [i64; 3],
+        /// Also try the candidates of a cold start.
+        candidates: bool,
+    },
+}
+
+/// The first step of the pattern search, as a fraction of the set's box: cold and warm.
+const COLD_STEP: i64 = 8;
+/// Measured on 34 shapes (Al.100, the 64³ and 128³ gallery): a refit that goes on from the
+/// sphere before, in small steps, instead of from the centroid in big ones ends each Lloyd round
+/// nearer the last, so the rounds go on falling: 2–7 % less excess at 64 to 512 spheres, for
+/// fewer evaluations (1/8 of the box: tighter at 512 still, 1.25× the time).
+const WARM_STEP: i64 = 32;
+/// Big balls are scored on a subset of rows, about this many across (the score only picks the
+/// centre: radii and the level's error stay exact). Measured on the same 34 shapes against 24:
+/// as tight on average (±5 % shape by shape, either way), a third less build time.
+const SCORE_ROWS: i64 = 12;
+
 /// A leaf set (the voxels of one leaf's power label): its leaf ball and the voxels that can be
 /// farthest from a centre.
 pub struct Unit {
@@ -83,6 +111,15 @@ impl Pts {
         acc.iter().fold(-1.0f64, |m, &v| if v > m { v } else { m }) as i64
     }
 
+    /// The squared distance (1/Q² units) from `c` to the first point (−1 when none): a lower
+    /// bound of [`max_d2`](Self::max_d2) at the cost of one distance.
+    pub fn first_d2(&self, c: [i64; 3]) -> i64 {
+        if self.x.is_empty() {
+            return -1;
+        }
+        (self.d2())(0, c.map(|v| v as f64)) as i64
+    }
+
     /// The first point at squared distance `d2` from `c`.
     fn first_at(&self, c: [i64; 3], d2: i64) -> usize {
         let (c, e) = (c.map(|v| v as f64), self.d2());
@@ -124,6 +161,19 @@ impl Unit {
                 u.sum[a] += v.sum[a];
             }
         }
+        // Of the sets' hull corners, only those of the union's hull can be farthest (kept in
+        // order: the first farthest voxel stays the first).
+        let vox: Vec<[i32; 3]> = (0..u.pts.x.len())
+            .map(|i| u.pts.voxel(i).map(|v| v as i32))
+            .collect();
+        let keep = may_be_vertex(&vox);
+        let mut pts = Pts::default();
+        for (q, k) in vox.into_iter().zip(keep) {
+            if k {
+                pts.push(q);
+            }
+        }
+        u.pts = pts;
         u
     }
 }
@@ -390,19 +440,21 @@ impl Counts {
 }
 
 /// Fits a sphere to the union of the leaf sets `kids`: the centre among a few candidates (and a
-/// pattern search when `search`, first step `Q·scale`, or an eighth of the set's box when
-/// `scale` is 0) with the least excess of its own ball; the radius is the exact largest
-/// distance. Also returns the ball's excess as scored (exact for small sets, sampled rows
-/// for large ones).
+/// pattern search when `search`), as [`Start`] says, with the least excess of its own ball; the
+/// radius is the exact largest distance. Also returns the ball's excess as scored (exact for
+/// small sets, sampled rows for large ones).
 pub(super) fn fit_parent(
     obj: &Objects,
     units: &[Unit],
     counts: &Counts,
     kids: &[u32],
-    start: [i64; 3],
-    scale: u64,
+    from: Start,
     search: bool,
 ) -> (FBall, u64) {
+    let (start, candidates, first_step) = match from {
+        Start::Cold(c) => (c, true, COLD_STEP),
+        Start::Warm { c, candidates } => (c, candidates, WARM_STEP),
+    };
     let d = obj.d;
     let far = Far::new(units, kids);
     let (mut n, mut s) = (0u64, [0i64; 3]);
@@ -422,33 +474,35 @@ pub(super) fn fit_parent(
         }
     }
     let mut cands = vec![start];
-    let centroid: [i64; 3] = std::array::from_fn(|a| {
-        if a < d {
-            ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64
-        } else {
-            0
-        }
-    });
-    let boxc: [i64; 3] = std::array::from_fn(|a| if a < d { (lo[a] + hi[a]) * Q / 2 } else { 0 });
-    cands.push(centroid);
-    cands.push(boxc);
     // The farthest voxels found so far in this fit: lower bounds of the radius at any centre.
     let hot = Hot::default();
-    cands.push(std::array::from_fn(|a| (centroid[a] + boxc[a]) / 2));
-    // Approximate minimum enclosing ball (Bădoiu–Clarkson) on the extreme voxels.
-    let mut m = [boxc[0] as f64, boxc[1] as f64, boxc[2] as f64];
-    for it in 1..=24 {
-        let c: [i64; 3] = std::array::from_fn(|a| m[a].round() as i64);
-        let (p, e) = far.farthest(c, hot.lb(c));
-        hot.add(p, e);
-        for a in 0..d {
-            m[a] += ((p[a] * Q) as f64 - m[a]) / (it as f64 + 1.0);
+    if candidates {
+        let centroid: [i64; 3] = std::array::from_fn(|a| {
+            if a < d {
+                ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64
+            } else {
+                0
+            }
+        });
+        let boxc: [i64; 3] =
+            std::array::from_fn(|a| if a < d { (lo[a] + hi[a]) * Q / 2 } else { 0 });
+        cands.push(centroid);
+        cands.push(boxc);
+        cands.push(std::array::from_fn(|a| (centroid[a] + boxc[a]) / 2));
+        // Approximate minimum enclosing ball (Bădoiu–Clarkson) on the extreme voxels.
+        let mut m = [boxc[0] as f64, boxc[1] as f64, boxc[2] as f64];
+        for it in 1..=24 {
+            let c: [i64; 3] = std::array::from_fn(|a| m[a].round() as i64);
+            let (p, e) = far.farthest(c, hot.lb(c));
+            hot.add(p, e);
+            for a in 0..d {
+                m[a] += ((p[a] * Q) as f64 - m[a]) / (it as f64 + 1.0);
+            }
         }
+        cands.push(std::array::from_fn(|a| m[a].round() as i64));
     }
-    cands.push(std::array::from_fn(|a| m[a].round() as i64));
-    // Big balls are scored on a subset of rows (about 24 across): the score only picks the
-    // centre; radii and the level's error stay exact.
-    let rough = (((hi[0] - lo[0]).max(hi[1] - lo[1]).max(hi[2] - lo[2])) / 24).max(1);
+    let extent = (0..3).map(|a| hi[a] - lo[a]).max().unwrap_or(0);
+    let rough = (extent / SCORE_ROWS).max(1);
     // Scores above `cap` (the best so far) stop early and read as u64::MAX: never chosen.
     // The farthest voxels found so far give a lower bound of the radius at little cost, and
     // a ball of that radius already worse than `cap` is rejected without the exact radius
@@ -488,12 +542,7 @@ pub(super) fn fit_parent(
         debug_assert!(best.0 < u64::MAX);
     }
     if search {
-        let mut step = if scale == 0 {
-            // Scale from the set's extent: an eighth of its box.
-            ((0..d).map(|a| hi[a] - lo[a]).max().unwrap_or(0) * Q / 8).max(1)
-        } else {
-            (Q * scale as i64).max(1)
-        };
+        let mut step = (extent * Q / first_step).max(1);
         let mut evals = 0;
         let mut seen = vec![best];
         // Measured on Al.100, bunny and dragon at 8–512 spheres: 48 steps cut the coarse levels'

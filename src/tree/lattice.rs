@@ -167,6 +167,20 @@ impl FBall {
 
 /// `(lattice points, object voxels)` inside the union of `balls`, over the whole lattice.
 pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
+    union_counts_sampled(obj, balls, 1)
+}
+
+/// The rows (y, z) and planes of a count on every `st`-th row, and each sampled row's weight.
+fn strides(d: usize, st: i64) -> (i64, i64, u64) {
+    let zs = if d == 3 { st } else { 1 };
+    let ys = if d >= 2 { st } else { 1 };
+    (zs, ys, (zs * ys) as u64)
+}
+
+/// [`union_counts`] on every `st`-th row along y and z (times `st²`, as
+/// [`FBall::excess_sampled`]): an estimate for choosing between unions (exact for `st = 1`).
+pub fn union_counts_sampled(obj: &Objects, balls: &[FBall], st: i64) -> (u64, u64) {
+    let (zs, ys, w) = strides(obj.d, st);
     let spans: Vec<Option<(i64, i64)>> = balls.iter().map(|b| b.z_span(obj.d)).collect();
     let Some(zmin) = spans.iter().flatten().map(|s| s.0).min() else {
         return (0, 0);
@@ -195,18 +209,23 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
             }
         }
     }
-    (0..planes)
+    let first = (-zmin).rem_euclid(zs) as usize;
+    let (lat, inobj) = (first..planes)
         .into_par_iter()
+        .step_by(zs as usize)
         .map_init(Scratch::default, |sc, p| {
             let z = zmin + p as i64;
-            sc.count(obj, balls, &by_plane[at[p]..at[p + 1]], z)
+            sc.count(obj, balls, &by_plane[at[p]..at[p + 1]], z, ys)
         })
-        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    (lat * w, inobj * w)
 }
 
 /// [`union_counts`] of two balls (every split scores its pair of halves): the rows of both
 /// walked side by side, plane by plane, without sorting.
-pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
+/// On every `st`-th row, as [`union_counts_sampled`] (exact for `st = 1`).
+pub fn pair_counts_sampled(obj: &Objects, a: FBall, b: FBall, st: i64) -> (u64, u64) {
+    let (zs, ys, w) = strides(obj.d, st);
     let (sa, sb) = (a.z_span(obj.d), b.z_span(obj.d));
     let (z0, z1) = match (sa, sb) {
         (None, None) => return (0, 0),
@@ -215,7 +234,7 @@ pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
     };
     let plane = |rows: &mut Vec<(i64, i64, i64)>, z: i64| {
         rows.clear();
-        a.plane_rows(obj.d, z, 1, |y, x0, x1| rows.push((y, x0, x1)));
+        a.plane_rows(obj.d, z, ys, |y, x0, x1| rows.push((y, x0, x1)));
         let (mut lat, mut inobj) = (0u64, 0u64);
         let words = obj.plane(z);
         let mut add = |y: i64, x0: i64, x1: i64| {
@@ -223,7 +242,7 @@ pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
             inobj += words.as_ref().map_or(0, |p| p.count(y, x0, x1));
         };
         let mut k = 0;
-        b.plane_rows(obj.d, z, 1, |y, x0, x1| {
+        b.plane_rows(obj.d, z, ys, |y, x0, x1| {
             while k < rows.len() && rows[k].0 < y {
                 add(rows[k].0, rows[k].1, rows[k].2);
                 k += 1;
@@ -248,16 +267,24 @@ pub fn pair_counts(obj: &Objects, a: FBall, b: FBall) -> (u64, u64) {
         (lat, inobj)
     };
     let sum = |x: (u64, u64), y: (u64, u64)| (x.0 + y.0, x.1 + y.1);
+    let z0 = z0 + (-z0).rem_euclid(zs);
     // Big pairs plane by plane on the threads; small ones (most) on this one.
-    if z1 - z0 >= 32 {
-        (z0..=z1)
+    if z0 > z1 {
+        return (0, 0);
+    }
+    let (lat, inobj) = if z1 - z0 >= 32 * zs {
+        (0..=(z1 - z0) / zs)
             .into_par_iter()
-            .map_init(Vec::new, |rows, z| plane(rows, z))
+            .map_init(Vec::new, |rows, i| plane(rows, z0 + i * zs))
             .reduce(|| (0, 0), sum)
     } else {
         let mut rows = Vec::new();
-        (z0..=z1).map(|z| plane(&mut rows, z)).fold((0, 0), sum)
-    }
+        (z0..=z1)
+            .step_by(zs as usize)
+            .map(|z| plane(&mut rows, z))
+            .fold((0, 0), sum)
+    };
+    (lat * w, inobj * w)
 }
 
 /// Scratch of [`union_counts`] for one plane, kept from plane to plane.
@@ -271,11 +298,18 @@ struct Scratch {
 
 impl Scratch {
     /// `(lattice points, object voxels)` of plane `z` inside the union of the balls `ids`.
-    fn count(&mut self, obj: &Objects, balls: &[FBall], ids: &[u32], z: i64) -> (u64, u64) {
+    fn count(
+        &mut self,
+        obj: &Objects,
+        balls: &[FBall],
+        ids: &[u32],
+        z: i64,
+        ys: i64,
+    ) -> (u64, u64) {
         let iv = &mut self.iv;
         iv.clear();
         for &i in ids {
-            balls[i as usize].plane_rows(obj.d, z, 1, |y, x0, x1| iv.push((y, x0, x1)));
+            balls[i as usize].plane_rows(obj.d, z, ys, |y, x0, x1| iv.push((y, x0, x1)));
         }
         // By row (a counting sort: the rows are few and known), then by start in each row.
         let Some(ylo) = iv.iter().map(|t| t.0).min() else {
@@ -385,11 +419,19 @@ mod tests {
     use crate::volume::Grid;
 
     fn brute(obj: &Grid, balls: &[FBall], d: usize) -> (u64, u64) {
+        brute_sampled(obj, balls, d, 1)
+    }
+
+    /// Lattice points and object voxels in the union on the rows (y, z) that are multiples of
+    /// `st` (y and z in 3-D, y in 2-D), each row standing for `st²` (or `st`).
+    fn brute_sampled(obj: &Grid, balls: &[FBall], d: usize, st: i64) -> (u64, u64) {
         let (mut lat, mut ino) = (0, 0);
         let r = 40i64;
         let zr = if d == 3 { -r..=r } else { 0..=0 };
-        for z in zr {
-            for y in if d >= 2 { -r..=r } else { 0..=0 } {
+        for z in zr.filter(|z| d < 3 || z.rem_euclid(st) == 0) {
+            for y in
+                (if d >= 2 { -r..=r } else { 0..=0 }).filter(|y| d < 2 || y.rem_euclid(st) == 0)
+            {
                 for x in -r..=r {
                     let v = [x, y, z];
                     if balls.iter().any(|b| dist2(v, b.c) <= b.r2) {
@@ -408,7 +450,8 @@ mod tests {
                 }
             }
         }
-        (lat, ino)
+        let w = [1, 1, st as u64, (st * st) as u64][d];
+        (lat * w, ino * w)
     }
 
     /// The sampled excess with each row's ends from `x_span` (a square root per row).
@@ -490,9 +533,15 @@ mod tests {
                     })
                     .collect();
                 assert_eq!(union_counts(&obj, &balls), brute(&g, &balls, d));
-                if balls.len() >= 2 {
-                    let pair = [balls[0], balls[1]];
-                    assert_eq!(pair_counts(&obj, pair[0], pair[1]), brute(&g, &pair, d));
+                for st in 1..4 {
+                    let want = brute_sampled(&g, &balls, d, st);
+                    assert_eq!(union_counts_sampled(&obj, &balls, st), want, "st {st}");
+                    if balls.len() >= 2 {
+                        let pair = [balls[0], balls[1]];
+                        let want = brute_sampled(&g, &pair, d, st);
+                        let got = pair_counts_sampled(&obj, pair[0], pair[1], st);
+                        assert_eq!(got, want, "pair, st {st}");
+                    }
                 }
                 let one = balls[0];
                 let (l, o) = brute(&g, &[one], d);

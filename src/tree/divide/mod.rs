@@ -7,8 +7,8 @@
 //! Lloyd minimum (`regroup.rs`). Every level's sets are unions of the finer level's sets, so
 //! each voxel's chain of spheres contains it (G2p), and each sphere is fitted to its own
 //! voxels (G1).
-use super::fit::{fit_parent, max_dist2, Counts, Pts, Unit};
-use super::lattice::{pair_counts, union_counts, FBall, Q};
+use super::fit::{fit_parent, max_dist2, Counts, Pts, Start, Unit};
+use super::lattice::{isqrt, pair_counts_sampled, union_counts_sampled, FBall, Q};
 use super::objects::Objects;
 use rayon::prelude::*;
 use std::collections::{BinaryHeap, HashMap};
@@ -57,6 +57,11 @@ impl Node {
 fn least_growth<'a>(p: &Pts, cands: impl IntoIterator<Item = (usize, &'a Node)>) -> usize {
     let mut best: Option<(i64, usize)> = None;
     for (h, n) in cands {
+        // Any one point's distance bounds the growth from below: a sibling that cannot beat
+        // the best (strictly) is skipped without the scan.
+        if best.is_some_and(|b| p.first_d2(n.ball.c) - n.ball.r2 >= b.0) {
+            continue;
+        }
         let c = n.growth(p);
         if best.is_none_or(|b| c < b.0) {
             best = Some((c, h));
@@ -66,28 +71,42 @@ fn least_growth<'a>(p: &Pts, cands: impl IntoIterator<Item = (usize, &'a Node)>)
 }
 
 fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> Node {
+    make_from(obj, units, ids, anc, search, None)
+}
+
+/// [`make`], the fit starting as `from` says (`None`: cold, from the set's centroid).
+fn make_from(
+    obj: &Objects,
+    units: &Units,
+    ids: Vec<u32>,
+    anc: u32,
+    search: bool,
+    from: Option<Start>,
+) -> Node {
     let d = obj.d;
-    let (mut n, mut s) = (0u64, [0i64; 3]);
-    for &k in &ids {
-        n += units[k as usize].count;
-        for a in 0..3 {
-            s[a] += units[k as usize].sum[a];
+    let from = from.unwrap_or_else(|| {
+        let (mut n, mut s) = (0u64, [0i64; 3]);
+        for &k in &ids {
+            n += units[k as usize].count;
+            for a in 0..3 {
+                s[a] += units[k as usize].sum[a];
+            }
         }
-    }
-    let start: [i64; 3] = std::array::from_fn(|a| {
-        if a < d {
-            ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64
-        } else {
-            0
-        }
+        Start::Cold(std::array::from_fn(|a| {
+            if a < d {
+                ((s[a] as f64 / n.max(1) as f64) * Q as f64).round() as i64
+            } else {
+                0
+            }
+        }))
     });
     let single = (ids.len() == 1).then(|| units[ids[0] as usize].ball);
     let (ball, own) = match single.filter(|b| b.excess(obj) == 0) {
         // A single leaf set: its leaf ball holds it and, being inscribed, adds no excess.
         Some(b) => (b, 0),
         // The fit's own score (sampled rows on big sets): it only orders and shares out splits.
-        None => units.fit(&ids, search, || {
-            fit_parent(obj, units, &units.counts, &ids, start, 0, search)
+        None => units.fit(&ids, search, from, || {
+            fit_parent(obj, units, &units.counts, &ids, from, search)
         }),
     };
     Node {
@@ -103,13 +122,17 @@ fn make(obj: &Objects, units: &Units, ids: Vec<u32>, anc: u32, search: bool) -> 
 
 /// The leaf sets, and the fits made of their unions so far in this level: the ways of cutting
 /// a set and their Lloyd rounds often fit the same list of leaf sets again (12–24 % of the
-/// fits on bunny-128), and a fit depends only on the list (in order) and the search flag.
+/// fits on bunny-128), and a fit depends only on the list (in order), the search flag and where
+/// it starts.
 struct Units<'a> {
     list: &'a [Unit],
     /// The counts of the candidate balls scored in this level.
     counts: Counts,
-    fits: Mutex<HashMap<(u64, bool), Vec<(Vec<u32>, FBall, u64)>>>,
+    fits: Mutex<HashMap<(u64, bool), Vec<Fitted>>>,
 }
+
+/// A fit made: its leaf sets, where it started, the sphere and its score.
+type Fitted = (Vec<u32>, Start, FBall, u64);
 
 impl std::ops::Deref for Units<'_> {
     type Target = [Unit];
@@ -120,18 +143,28 @@ impl std::ops::Deref for Units<'_> {
 
 impl Units<'_> {
     /// The fit of `ids`, made by `fit` unless made before.
-    fn fit(&self, ids: &[u32], search: bool, fit: impl FnOnce() -> (FBall, u64)) -> (FBall, u64) {
+    fn fit(
+        &self,
+        ids: &[u32],
+        search: bool,
+        from: Start,
+        fit: impl FnOnce() -> (FBall, u64),
+    ) -> (FBall, u64) {
         let mut h = std::hash::DefaultHasher::new();
         ids.hash(&mut h);
+        from.hash(&mut h);
         let key = (h.finish(), search);
         let lock = || self.fits.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(v) = lock().get(&key) {
-            if let Some(&(_, b, e)) = v.iter().find(|(k, _, _)| k[..] == *ids) {
+            if let Some(&(_, _, b, e)) = v.iter().find(|t| t.0[..] == *ids && t.1 == from) {
                 return (b, e);
             }
         }
         let (b, e) = fit();
-        lock().entry(key).or_default().push((ids.to_vec(), b, e));
+        lock()
+            .entry(key)
+            .or_default()
+            .push((ids.to_vec(), from, b, e));
         (b, e)
     }
 
@@ -259,11 +292,21 @@ fn searched(obj: &Objects, units: &Units, a: Node, b: Node) -> (Node, Node) {
     rayon::join(|| fit(a), || fit(b))
 }
 
-/// Lattice points outside the object in the union of some spheres.
+/// Lattice points outside the object in the union of some spheres, as the choices between
+/// unions see it: counted on every `st`-th row for unions over `DECIDE_ROWS` voxels across (an
+/// estimate; the levels' errors are counted exactly apart from this).
 fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
+    let mut extent = 0i64;
+    for a in 0..obj.d {
+        let reach = |b: &FBall, s: i64| b.c[a] + s * isqrt(b.r2);
+        let lo = balls.iter().map(|b| reach(b, -1)).min().unwrap_or(0);
+        let hi = balls.iter().map(|b| reach(b, 1)).max().unwrap_or(0);
+        extent = extent.max((hi - lo) / Q);
+    }
+    let st = (extent / DECIDE_ROWS).max(1);
     let (lat, inobj) = match *balls {
-        [a, b] => pair_counts(obj, a, b),
-        _ => union_counts(obj, balls),
+        [a, b] => pair_counts_sampled(obj, a, b, st),
+        _ => union_counts_sampled(obj, balls, st),
     };
     lat - inobj
 }
@@ -279,8 +322,9 @@ fn priority(n: &Node, by_gain: bool) -> i64 {
 }
 
 /// Sibling `n` with the leaf sets `s` (sorted here): as it is when they are its own, else
-/// refitted with the pattern search.
-fn refit(obj: &Objects, units: &Units, mut s: Vec<u32>, n: &Node) -> Node {
+/// refitted with the pattern search from its sphere before (with the cold candidates too in
+/// groups of at most [`WARM_CANDIDATES`] `siblings`).
+fn refit(obj: &Objects, units: &Units, mut s: Vec<u32>, n: &Node, siblings: usize) -> Node {
     s.sort_unstable();
     if s == n.units {
         Node {
@@ -293,7 +337,11 @@ fn refit(obj: &Objects, units: &Units, mut s: Vec<u32>, n: &Node) -> Node {
             searched: n.searched,
         }
     } else {
-        make(obj, units, s, n.anc, true)
+        let from = Start::Warm {
+            c: n.ball.c,
+            candidates: siblings <= WARM_CANDIDATES,
+        };
+        make_from(obj, units, s, n.anc, true, Some(from))
     }
 }
 
@@ -338,7 +386,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
         let fresh: Vec<Node> = sets
             .into_par_iter()
             .zip(group.par_iter())
-            .map(|(s, n)| refit(obj, units, s, n))
+            .map(|(s, n)| refit(obj, units, s, n, group.len()))
             .collect();
         let balls: Vec<FBall> = fresh.iter().map(|n| n.ball).collect();
         let after = union_excess(obj, &balls);
@@ -487,6 +535,20 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
 /// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
 const FULL_EFFORT: usize = 1024;
 
+/// Of the ways of cutting a set, this many (the least excess as cut) go through the Lloyd
+/// rounds. Measured on 34 shapes (Al.100, the 64³ and 128³ gallery) against all of them (up to
+/// 9): within 0.5 % on average at 8 to 512 spheres, a tenth less build time.
+const WAYS_REFINED: usize = 3;
+
+/// Refits in groups of at most this many siblings (the coarse levels) also try the cold
+/// candidates ([`Start::Warm`]): 1–2 % less excess at 8 and 64 spheres on the same shapes.
+const WARM_CANDIDATES: usize = 8;
+
+/// The choices between unions of spheres (a split's halves, a Lloyd round, a way of cutting, a
+/// move) count them on rows about this many across ([`union_excess`]): as tight on the same
+/// shapes, a tenth less build time at 256³.
+const DECIDE_ROWS: i64 = 32;
+
 /// Levels of at most this many spheres also get the moves out of the Lloyd minimum
 /// ([`relocate`], at most `MOVES` moves per set cut). Measured on nine shapes (Al.100,
 /// bunny-128, dragon-128, six 64³ volumes): 6 % less excess at 8 and at 64 spheres (up to 17 %:
@@ -585,6 +647,19 @@ pub fn divide(
                     || pieces(obj, units, n.clone(), m, false),
                 );
                 let tries: Vec<Vec<Node>> = gain.into_iter().chain(covers).chain([worst]).collect();
+                // Only the best few ways (by their excess as cut) go through the Lloyd rounds.
+                let mut cut: Vec<(u64, usize, Vec<Node>)> = tries
+                    .into_par_iter()
+                    .enumerate()
+                    .map(|(i, g)| {
+                        let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
+                        (union_excess(obj, &balls), i, g)
+                    })
+                    .collect();
+                cut.sort_by_key(|t| (t.0, t.1));
+                cut.truncate(WAYS_REFINED);
+                cut.sort_by_key(|t| t.1);
+                let tries: Vec<Vec<Node>> = cut.into_iter().map(|t| t.2).collect();
                 let scored: Vec<(u64, Vec<Node>)> = tries
                     .into_par_iter()
                     .map(|mut g| {

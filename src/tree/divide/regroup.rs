@@ -149,12 +149,17 @@ fn growth(atoms: &Units, cur: &[Node], i: usize) -> i64 {
         .iter()
         .map(|&a| {
             let p = &atoms[a as usize].pts;
+            // (As in `least_growth`: a sibling that cannot beat the least so far is skipped.)
             cur.iter()
                 .enumerate()
                 .filter(|&(j, _)| j != i)
-                .map(|(_, n)| n.growth(p))
-                .min()
-                .unwrap_or(i64::MAX)
+                .fold(i64::MAX, |m, (_, n)| {
+                    if p.first_d2(n.ball.c) - n.ball.r2 >= m {
+                        m
+                    } else {
+                        m.min(n.growth(p))
+                    }
+                })
         })
         .max()
         .unwrap_or(0)
@@ -177,7 +182,7 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
     let mut g: Vec<Node> = sets
         .into_par_iter()
         .zip(others.par_iter())
-        .map(|(s, n)| refit(obj, atoms, s, n))
+        .map(|(s, n)| refit(obj, atoms, s, n, cur.len()))
         .collect();
     let w = (0..g.len())
         .filter(|&j| g[j].units.len() > 1)
