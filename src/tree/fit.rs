@@ -1,7 +1,8 @@
 //! Fitting one sphere to a set of object voxels: the centre among a few candidates (the
-//! centroid, the box centre, their midpoint, an approximate minimum enclosing ball) and a pattern
-//! search, by the excess of the sphere's own ball; the radius is the exact largest distance to
-//! the set's voxels, so the sphere holds every one of them.
+//! centroid, the box centre, their midpoint, an approximate minimum enclosing ball; or the centre
+//! of the sphere before, for a refit) and a pattern search, by the excess of the sphere's own
+//! ball; the radius is the exact largest distance to the set's voxels, so the sphere holds every
+//! one of them.
 use super::hull::may_be_vertex;
 use super::lattice::{dist2, FBall, Q};
 use super::objects::Objects;
@@ -32,7 +33,7 @@ const COLD_STEP: i64 = 8;
 /// nearer the last, so the rounds go on falling: 2–7 % less excess at 64 to 512 spheres, for
 /// fewer evaluations (1/8 of the box: tighter at 512 still, 1.25× the time).
 const WARM_STEP: i64 = 32;
-/// Big balls are scored on a subset of rows, about this many across (the score only picks the
+/// Big balls are scored on a subset of rows, this many to twice as many across (the score only picks the
 /// centre: radii and the level's error stay exact). Measured on the same 34 shapes against 24:
 /// as tight on average (±5 % shape by shape, either way), a third less build time.
 const SCORE_ROWS: i64 = 12;

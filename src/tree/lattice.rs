@@ -513,7 +513,7 @@ mod tests {
     fn union_counts_equal_brute_force() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-        for d in [2usize, 3] {
+        for d in [1usize, 2, 3] {
             for _ in 0..120 {
                 let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..12)).collect();
                 let n: usize = dims.iter().product();
@@ -547,6 +547,33 @@ mod tests {
                 let (l, o) = brute(&g, &[one], d);
                 assert_eq!(one.excess(&obj), l - o);
             }
+        }
+        // A pair over 32·st planes tall takes the parallel branch.
+        let data: Vec<u8> = (0..16 * 16 * 16).map(|_| rng.gen_bool(0.5) as u8).collect();
+        let g = Grid::from_data(&[16, 16, 16], data).unwrap();
+        let obj = Objects::from_grid(&g);
+        let (a, b) = (
+            FBall {
+                c: [32, 40, 24],
+                r2: 34 * 34 * 64,
+            },
+            FBall {
+                c: [48, 8, 56],
+                r2: 33 * 33 * 64 + 5,
+            },
+        );
+        for st in 1..4 {
+            let want = brute_sampled(&g, &[a, b], 3, st);
+            assert_eq!(
+                pair_counts_sampled(&obj, a, b, st),
+                want,
+                "tall pair, st {st}"
+            );
+            assert_eq!(
+                union_counts_sampled(&obj, &[a, b], st),
+                want,
+                "tall, st {st}"
+            );
         }
         assert_eq!(
             union_counts(

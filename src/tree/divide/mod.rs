@@ -122,7 +122,7 @@ fn make_from(
 
 /// The leaf sets, and the fits made of their unions so far in this level: the ways of cutting
 /// a set and their Lloyd rounds often fit the same list of leaf sets again (12–24 % of the
-/// fits on bunny-128), and a fit depends only on the list (in order), the search flag and where
+/// fits on bunny-128 before the warm refits), and a fit depends only on the list (in order), the search flag and where
 /// it starts.
 struct Units<'a> {
     list: &'a [Unit],
@@ -293,8 +293,9 @@ fn searched(obj: &Objects, units: &Units, a: Node, b: Node) -> (Node, Node) {
 }
 
 /// Lattice points outside the object in the union of some spheres, as the choices between
-/// unions see it: counted on every `st`-th row for unions over `DECIDE_ROWS` voxels across (an
-/// estimate; the levels' errors are counted exactly apart from this).
+/// unions see it: counted on every `st`-th row, `st` = (voxels across) / `DECIDE_ROWS`, for
+/// unions of `2·DECIDE_ROWS` voxels across or more (an estimate; exact below that; the levels'
+/// errors are counted exactly apart from this).
 fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
     let mut extent = 0i64;
     for a in 0..obj.d {
@@ -346,7 +347,8 @@ fn refit(obj: &Objects, units: &Units, mut s: Vec<u32>, n: &Node, siblings: usiz
 }
 
 /// Lloyd rounds among siblings: leaf sets move to the sibling that needs to grow least to hold
-/// them, while the siblings' own excess goes down.
+/// them, while the siblings' union excess goes down (as [`union_excess`] counts it: on sampled
+/// rows for big unions).
 fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
     if group.len() < 2 {
         return;
@@ -545,7 +547,7 @@ const WAYS_REFINED: usize = 3;
 const WARM_CANDIDATES: usize = 8;
 
 /// The choices between unions of spheres (a split's halves, a Lloyd round, a way of cutting, a
-/// move) count them on rows about this many across ([`union_excess`]): as tight on the same
+/// move) count them on this many to twice as many rows across ([`union_excess`]): as tight on the same
 /// shapes, a tenth less build time at 256³.
 const DECIDE_ROWS: i64 = 32;
 
@@ -647,19 +649,24 @@ pub fn divide(
                     || pieces(obj, units, n.clone(), m, false),
                 );
                 let tries: Vec<Vec<Node>> = gain.into_iter().chain(covers).chain([worst]).collect();
-                // Only the best few ways (by their excess as cut) go through the Lloyd rounds.
-                let mut cut: Vec<(u64, usize, Vec<Node>)> = tries
-                    .into_par_iter()
-                    .enumerate()
-                    .map(|(i, g)| {
-                        let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
-                        (union_excess(obj, &balls), i, g)
-                    })
-                    .collect();
-                cut.sort_by_key(|t| (t.0, t.1));
-                cut.truncate(WAYS_REFINED);
-                cut.sort_by_key(|t| t.1);
-                let tries: Vec<Vec<Node>> = cut.into_iter().map(|t| t.2).collect();
+                // Only the best few ways (by their excess as cut) go through the Lloyd rounds
+                // (with no more ways than that, all of them, in order: no count needed).
+                let tries = if tries.len() <= WAYS_REFINED {
+                    tries
+                } else {
+                    let mut cut: Vec<(u64, usize, Vec<Node>)> = tries
+                        .into_par_iter()
+                        .enumerate()
+                        .map(|(i, g)| {
+                            let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
+                            (union_excess(obj, &balls), i, g)
+                        })
+                        .collect();
+                    cut.sort_by_key(|t| (t.0, t.1));
+                    cut.truncate(WAYS_REFINED);
+                    cut.sort_by_key(|t| t.1);
+                    cut.into_iter().map(|t| t.2).collect()
+                };
                 let scored: Vec<(u64, Vec<Node>)> = tries
                     .into_par_iter()
                     .map(|mut g| {

@@ -3,7 +3,8 @@
 //! drops one sibling (its sets go to the siblings that need to grow least to hold them), splits
 //! the worst remaining one in two and runs the siblings' Lloyd rounds again; of the moves from
 //! each sibling the best is kept, again and again, while the siblings' union excess falls
-//! ([`relocate`]). Once every level is cut, the coarsest levels are moved once more with the
+//! ([`relocate`]; the excess as the choices count it: exact for unions up to 64 voxels across,
+//! on sampled rows above, see `union_excess`). Once every level is cut, the coarsest levels are moved once more with the
 //! finished level below as their smallest pieces, so that each of its sets stays inside one of
 //! theirs ([`regroup`]).
 use super::{least_growth, refine, refit, split, union_excess, Node, Snapshot, Units};
@@ -94,7 +95,8 @@ pub(super) fn regroup(
 }
 
 /// The siblings after the best of the moves from up to `tries` of them, `moves` times at most,
-/// and whether any move was kept (only one that lowers their union excess is).
+/// and whether any move was kept (only one that lowers their union excess, as `union_excess`
+/// counts it, is).
 pub(super) fn relocate(
     obj: &Objects,
     atoms: &Units,
