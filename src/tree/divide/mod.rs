@@ -52,6 +52,14 @@ impl Node {
     }
 }
 
+/// An upper bound of the squared distance (1/Q² units) from `c` to any point of the ball `b`:
+/// `(|b.c − c| + r)²`, rounded up with room for the doubles' rounding.
+fn far_side(b: FBall, c: [i64; 3]) -> i64 {
+    let d2: i64 = (0..3).map(|a| (b.c[a] - c[a]).pow(2)).sum();
+    let s = (d2 as f64).sqrt() + (b.r2.max(0) as f64).sqrt();
+    (s * (1.0 + 1e-9) + 1e-3).powi(2).ceil() as i64 + 1
+}
+
 /// Of the siblings `cands` (index, node), the first in order that needs to grow least to hold
 /// the points `p`.
 fn least_growth<'a>(p: &Pts, cands: impl IntoIterator<Item = (usize, &'a Node)>) -> usize {
@@ -250,7 +258,8 @@ fn split(
         || make(obj, units, x, node.anc, false),
         || make(obj, units, y, node.anc, false),
     );
-    let mut pair_excess = union_excess(obj, &[na.ball, nb.ball]);
+    let st = stride(obj, &[node.ball]);
+    let mut pair_excess = union_excess(obj, &[na.ball, nb.ball], st);
     // Power rounds: every leaf set goes to the half that needs to grow least to hold it.
     let pts: Vec<&Pts> = ids.iter().map(|&k| &units[k as usize].pts).collect();
     for _ in 0..2 {
@@ -263,7 +272,7 @@ fn split(
             || make(obj, units, x, node.anc, false),
             || make(obj, units, y, node.anc, false),
         );
-        let e = union_excess(obj, &[ma.ball, mb.ball]);
+        let e = union_excess(obj, &[ma.ball, mb.ball], st);
         if e >= pair_excess {
             break;
         }
@@ -276,7 +285,7 @@ fn split(
         return Some(Box::new((na, nb, pair_excess)));
     }
     let (na, nb) = searched(obj, units, na, nb);
-    let pair_excess = union_excess(obj, &[na.ball, nb.ball]);
+    let pair_excess = union_excess(obj, &[na.ball, nb.ball], st);
     Some(Box::new((na, nb, pair_excess)))
 }
 
@@ -292,11 +301,11 @@ fn searched(obj: &Objects, units: &Units, a: Node, b: Node) -> (Node, Node) {
     rayon::join(|| fit(a), || fit(b))
 }
 
-/// Lattice points outside the object in the union of some spheres, as the choices between
-/// unions see it: counted on every `st`-th row, `st` = (voxels across) / `DECIDE_ROWS`, for
-/// unions of `2·DECIDE_ROWS` voxels across or more (an estimate; exact below that; the levels'
-/// errors are counted exactly apart from this).
-fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
+/// The row stride at which the choices between unions of spheres about as big as the union of
+/// `balls` count them ([`union_excess`]): 1 (exact) below `2·DECIDE_ROWS` voxels across, else
+/// about `DECIDE_ROWS` rows across. Both sides of a choice are counted at one stride, on the
+/// same rows, so that the sampling errors of the rows they share cancel.
+fn stride(obj: &Objects, balls: &[FBall]) -> i64 {
     let mut extent = 0i64;
     for a in 0..obj.d {
         let reach = |b: &FBall, s: i64| b.c[a] + s * isqrt(b.r2);
@@ -304,7 +313,12 @@ fn union_excess(obj: &Objects, balls: &[FBall]) -> u64 {
         let hi = balls.iter().map(|b| reach(b, 1)).max().unwrap_or(0);
         extent = extent.max((hi - lo) / Q);
     }
-    let st = (extent / DECIDE_ROWS).max(1);
+    (extent / DECIDE_ROWS).max(1)
+}
+
+/// Lattice points outside the object in the union of some spheres, counted on every `st`-th
+/// row (an estimate for choosing between unions; exact for `st = 1`).
+fn union_excess(obj: &Objects, balls: &[FBall], st: i64) -> u64 {
     let (lat, inobj) = match *balls {
         [a, b] => pair_counts_sampled(obj, a, b, st),
         _ => union_counts_sampled(obj, balls, st),
@@ -357,6 +371,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
     let rounds = if group.len() <= 16 { 10 } else { 3 };
     // The group's union excess, counted once and then carried from round to round.
     let mut before: Option<u64> = None;
+    let st = stride(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>());
     for _ in 0..rounds {
         let owner: Vec<(u32, usize)> = group
             .iter()
@@ -366,7 +381,18 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
         let moved: Vec<(u32, usize)> = owner
             .par_iter()
             .map(|&(u, g)| {
-                // Its own sibling first: it stays unless another needs to grow less.
+                // Its own sibling first: it stays unless another needs to grow less. Deep
+                // inside its own sphere (its leaf ball's far side needs less growth than any
+                // other sibling's lower bound), it stays without the scans: the same answer.
+                let unit = &units[u as usize];
+                let ub = far_side(unit.ball, group[g].ball.c) - group[g].ball.r2;
+                let stays = group
+                    .iter()
+                    .enumerate()
+                    .all(|(h, n)| h == g || unit.pts.first_d2(n.ball.c) - n.ball.r2 >= ub);
+                if stays {
+                    return (u, g);
+                }
                 let own = std::iter::once((g, &group[g]));
                 let rest = group.iter().enumerate().filter(|&(h, _)| h != g);
                 (u, least_growth(&units[u as usize].pts, own.chain(rest)))
@@ -383,7 +409,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
             return;
         }
         let prev = *before.get_or_insert_with(|| {
-            union_excess(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>())
+            union_excess(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>(), st)
         });
         let fresh: Vec<Node> = sets
             .into_par_iter()
@@ -391,7 +417,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
             .map(|(s, n)| refit(obj, units, s, n, group.len()))
             .collect();
         let balls: Vec<FBall> = fresh.iter().map(|n| n.ball).collect();
-        let after = union_excess(obj, &balls);
+        let after = union_excess(obj, &balls, st);
         if after >= prev {
             return;
         }
@@ -630,6 +656,7 @@ pub fn divide(
                 // Levels of many spheres take the cheapest way only.
                 // The ways run side by side (the coarse levels have few parents to share out).
                 let full = k <= FULL_EFFORT;
+                let n_ball = n.ball;
                 let ((gain, covers), worst) = rayon::join(
                     || {
                         rayon::join(
@@ -649,6 +676,7 @@ pub fn divide(
                     || pieces(obj, units, n.clone(), m, false),
                 );
                 let tries: Vec<Vec<Node>> = gain.into_iter().chain(covers).chain([worst]).collect();
+                let st = stride(obj, &[n_ball]);
                 // Only the best few ways (by their excess as cut) go through the Lloyd rounds
                 // (with no more ways than that, all of them, in order: no count needed).
                 let tries = if tries.len() <= WAYS_REFINED {
@@ -659,7 +687,7 @@ pub fn divide(
                         .enumerate()
                         .map(|(i, g)| {
                             let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
-                            (union_excess(obj, &balls), i, g)
+                            (union_excess(obj, &balls, st), i, g)
                         })
                         .collect();
                     cut.sort_by_key(|t| (t.0, t.1));
@@ -676,7 +704,7 @@ pub fn divide(
                         }
                         g.sort_by_key(|n| n.units[0]);
                         let balls: Vec<FBall> = g.iter().map(|n| n.ball).collect();
-                        (union_excess(obj, &balls), g)
+                        (union_excess(obj, &balls, st), g)
                     })
                     .collect();
                 // The first way of the least excess, as in a sequential scan.
@@ -713,4 +741,42 @@ pub fn divide(
     }
     out.truncate(targets.len());
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::far_side;
+    use crate::tree::lattice::{dist2, FBall, Q};
+    use rand::{Rng, SeedableRng};
+
+    /// The refine's shortcut keeps a leaf set in its sphere by this bound: it must hold every
+    /// lattice point of the ball from every centre, and stay within a voxel of the true reach.
+    #[test]
+    fn far_side_bounds_every_point_of_the_ball() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let b = FBall {
+                c: [0; 3].map(|_: i64| rng.gen_range(-400..400)),
+                r2: rng.gen_range(0..(30 * Q).pow(2)),
+            };
+            let c = [0; 3].map(|_: i64| rng.gen_range(-4000..4000));
+            let r = (b.r2 as f64).sqrt() / Q as f64 + 1.0;
+            let mut reach = -1;
+            for _ in 0..200 {
+                let q = [0, 1, 2]
+                    .map(|a| (b.c[a] as f64 / Q as f64 + rng.gen_range(-r..r)).round() as i64);
+                if dist2(q, b.c) <= b.r2 {
+                    reach = reach.max(dist2(q, c));
+                }
+            }
+            let ub = far_side(b, c);
+            assert!(reach <= ub, "{b:?} from {c:?}: {reach} > {ub}");
+            let d = (0..3)
+                .map(|a| ((b.c[a] - c[a]) as f64).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let loose = (d + (b.r2 as f64).sqrt() + Q as f64).powi(2);
+            assert!((ub as f64) <= loose, "{b:?} from {c:?}: {ub} too loose");
+        }
+    }
 }

@@ -3,11 +3,11 @@
 //! drops one sibling (its sets go to the siblings that need to grow least to hold them), splits
 //! the worst remaining one in two and runs the siblings' Lloyd rounds again; of the moves from
 //! each sibling the best is kept, again and again, while the siblings' union excess falls
-//! ([`relocate`]; the excess as the choices count it: exact for unions up to 64 voxels across,
-//! on sampled rows above, see `union_excess`). Once every level is cut, the coarsest levels are moved once more with the
+//! ([`relocate`]; the moves are chosen by the excess on sampled rows for big unions, and kept
+//! only when the exact excess falls). Once every level is cut, the coarsest levels are moved once more with the
 //! finished level below as their smallest pieces, so that each of its sets stays inside one of
 //! theirs ([`regroup`]).
-use super::{least_growth, refine, refit, split, union_excess, Node, Snapshot, Units};
+use super::{least_growth, refine, refit, split, stride, union_excess, Node, Snapshot, Units};
 use crate::tree::fit::{Counts, Unit};
 use crate::tree::lattice::FBall;
 use crate::tree::objects::Objects;
@@ -95,8 +95,8 @@ pub(super) fn regroup(
 }
 
 /// The siblings after the best of the moves from up to `tries` of them, `moves` times at most,
-/// and whether any move was kept (only one that lowers their union excess, as `union_excess`
-/// counts it, is).
+/// and whether any move was kept (only one that lowers their exact union excess is; the best
+/// move is chosen by the excess on sampled rows for big unions).
 pub(super) fn relocate(
     obj: &Objects,
     atoms: &Units,
@@ -105,7 +105,10 @@ pub(super) fn relocate(
     tries: usize,
 ) -> (Vec<Node>, bool) {
     let balls = |g: &[Node]| g.iter().map(|n| n.ball).collect::<Vec<FBall>>();
-    let mut best = union_excess(obj, &balls(&start));
+    let st = stride(obj, &balls(&start));
+    let mut best = union_excess(obj, &balls(&start), st);
+    // The exact excess of `cur`, once a sampled choice needs checking.
+    let mut exact: Option<u64> = None;
     let mut cur = start;
     let mut changed = false;
     for _ in 0..moves {
@@ -126,7 +129,7 @@ pub(super) fn relocate(
             .into_par_iter()
             .filter_map(|i| {
                 let g = drop_and_split(obj, atoms, &cur, i)?;
-                Some((union_excess(obj, &balls(&g)), g))
+                Some((union_excess(obj, &balls(&g), st), g))
             })
             .collect();
         // The first try of the least excess, as in a sequential scan.
@@ -135,6 +138,15 @@ pub(super) fn relocate(
         };
         if e >= best {
             break;
+        }
+        // Sampled rows chose it; it is kept only if it lowers the exact excess too.
+        if st > 1 {
+            let now = *exact.get_or_insert_with(|| union_excess(obj, &balls(&cur), 1));
+            let then = union_excess(obj, &balls(&g), 1);
+            if then >= now {
+                break;
+            }
+            exact = Some(then);
         }
         best = e;
         cur = g;
