@@ -33,9 +33,9 @@ const COLD_STEP: i64 = 8;
 /// nearer the last, so the rounds go on falling: 2–7 % less excess at 64 to 512 spheres, for
 /// fewer evaluations (1/8 of the box: tighter at 512 still, 1.25× the time).
 const WARM_STEP: i64 = 32;
-/// Big balls are scored on a subset of rows, this many to twice as many across (the score only picks the
-/// centre: radii and the level's error stay exact). Measured on the same 34 shapes against 24:
-/// as tight on average (±5 % shape by shape, either way), a third less build time.
+/// Big balls are scored on a subset of rows, this many to twice as many across (the score only
+/// picks the centre: radii and the level's error stay exact). Measured on the same 34 shapes
+/// against 24: as tight on average (±5 % shape by shape, either way), a third less build time.
 const SCORE_ROWS: i64 = 12;
 
 /// A leaf set (the voxels of one leaf's power label): its leaf ball and the voxels that can be

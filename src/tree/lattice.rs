@@ -140,16 +140,8 @@ impl FBall {
         let Some((z0, z1)) = self.z_span(obj.d) else {
             return Some(0);
         };
-        let w = if obj.d == 3 {
-            st * st
-        } else if obj.d == 2 {
-            st
-        } else {
-            1
-        } as u64;
+        let (zs, ys, w) = strides(obj.d, st);
         let cap = cap / w;
-        let zs = if obj.d == 3 { st } else { 1 };
-        let ys = if obj.d >= 2 { st } else { 1 };
         for z in (z0 + (-z0).rem_euclid(zs)..=z1).step_by(zs as usize) {
             match obj.plane(z) {
                 Some(p) => self.plane_rows(obj.d, z, ys, |y, a, b| {
@@ -170,7 +162,8 @@ pub fn union_counts(obj: &Objects, balls: &[FBall]) -> (u64, u64) {
     union_counts_sampled(obj, balls, 1)
 }
 
-/// The rows (y, z) and planes of a count on every `st`-th row, and each sampled row's weight.
+/// The plane and row steps of a count on every `st`-th row (z in 3-D, y in 2-D and 3-D), and
+/// each sampled row's weight: one rule for [`FBall::excess_sampled`] and the union counts.
 fn strides(d: usize, st: i64) -> (i64, i64, u64) {
     let zs = if d == 3 { st } else { 1 };
     let ys = if d >= 2 { st } else { 1 };

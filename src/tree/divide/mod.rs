@@ -130,8 +130,8 @@ fn make_from(
 
 /// The leaf sets, and the fits made of their unions so far in this level: the ways of cutting
 /// a set and their Lloyd rounds often fit the same list of leaf sets again (12–24 % of the
-/// fits on bunny-128 before the warm refits), and a fit depends only on the list (in order), the search flag and where
-/// it starts.
+/// fits on bunny-128 before the warm refits), and a fit depends only on the list (in order),
+/// the search flag and where it starts.
 struct Units<'a> {
     list: &'a [Unit],
     /// The counts of the candidate balls scored in this level.
@@ -371,7 +371,9 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
     let rounds = if group.len() <= 16 { 10 } else { 3 };
     // The group's union excess, counted once and then carried from round to round.
     let mut before: Option<u64> = None;
-    let st = stride(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>());
+    // (The group's spheres until a round is kept: the stride and the first count.)
+    let start: Vec<FBall> = group.iter().map(|n| n.ball).collect();
+    let st = stride(obj, &start);
     for _ in 0..rounds {
         let owner: Vec<(u32, usize)> = group
             .iter()
@@ -395,7 +397,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
                 }
                 let own = std::iter::once((g, &group[g]));
                 let rest = group.iter().enumerate().filter(|&(h, _)| h != g);
-                (u, least_growth(&units[u as usize].pts, own.chain(rest)))
+                (u, least_growth(&unit.pts, own.chain(rest)))
             })
             .collect();
         if moved.iter().zip(&owner).all(|(a, b)| a.1 == b.1) {
@@ -408,9 +410,7 @@ fn refine(obj: &Objects, units: &Units, group: &mut [Node]) {
         if sets.iter().any(Vec::is_empty) {
             return;
         }
-        let prev = *before.get_or_insert_with(|| {
-            union_excess(obj, &group.iter().map(|n| n.ball).collect::<Vec<_>>(), st)
-        });
+        let prev = *before.get_or_insert_with(|| union_excess(obj, &start, st));
         let fresh: Vec<Node> = sets
             .into_par_iter()
             .zip(group.par_iter())
@@ -573,8 +573,8 @@ const WAYS_REFINED: usize = 3;
 const WARM_CANDIDATES: usize = 8;
 
 /// The choices between unions of spheres (a split's halves, a Lloyd round, a way of cutting, a
-/// move) count them on this many to twice as many rows across ([`union_excess`]): as tight on the same
-/// shapes, a tenth less build time at 256³.
+/// move) count them on this many to twice as many rows across ([`union_excess`]): as tight on
+/// the same shapes, a tenth less build time at 256³.
 const DECIDE_ROWS: i64 = 32;
 
 /// Levels of at most this many spheres also get the moves out of the Lloyd minimum
@@ -656,7 +656,6 @@ pub fn divide(
                 // Levels of many spheres take the cheapest way only.
                 // The ways run side by side (the coarse levels have few parents to share out).
                 let full = k <= FULL_EFFORT;
-                let n_ball = n.ball;
                 let ((gain, covers), worst) = rayon::join(
                     || {
                         rayon::join(
@@ -676,7 +675,7 @@ pub fn divide(
                     || pieces(obj, units, n.clone(), m, false),
                 );
                 let tries: Vec<Vec<Node>> = gain.into_iter().chain(covers).chain([worst]).collect();
-                let st = stride(obj, &[n_ball]);
+                let st = stride(obj, &[n.ball]);
                 // Only the best few ways (by their excess as cut) go through the Lloyd rounds
                 // (with no more ways than that, all of them, in order: no count needed).
                 let tries = if tries.len() <= WAYS_REFINED {

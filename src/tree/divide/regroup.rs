@@ -4,9 +4,9 @@
 //! the worst remaining one in two and runs the siblings' Lloyd rounds again; of the moves from
 //! each sibling the best is kept, again and again, while the siblings' union excess falls
 //! ([`relocate`]; the moves are chosen by the excess on sampled rows for big unions, and kept
-//! only when the exact excess falls). Once every level is cut, the coarsest levels are moved once more with the
-//! finished level below as their smallest pieces, so that each of its sets stays inside one of
-//! theirs ([`regroup`]).
+//! only when the exact excess falls). Once every level is cut, the coarsest levels are moved
+//! once more with the finished level below as their smallest pieces, so that each of its sets
+//! stays inside one of theirs ([`regroup`]).
 use super::{least_growth, refine, refit, split, stride, union_excess, Node, Snapshot, Units};
 use crate::tree::fit::{Counts, Unit};
 use crate::tree::lattice::FBall;
