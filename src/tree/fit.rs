@@ -43,6 +43,9 @@ const SCORE_ROWS: i64 = 12;
 pub struct Unit {
     /// The leaf ball (holds the set).
     pub ball: FBall,
+    /// The largest leaf ball (inscribed: the object holds it) among the leaf sets it is made
+    /// of: the seeds of a cover. The leaf ball for a leaf set.
+    pub seed: FBall,
     /// Voxels of the set that can be farthest from any centre: the ends of its rows that may
     /// be corners of its convex hull, in row order (converted once: every fit reads them).
     pub pts: Pts,
@@ -135,6 +138,7 @@ impl Unit {
     fn empty(ball: FBall) -> Unit {
         Unit {
             ball,
+            seed: ball,
             pts: Pts::default(),
             lo: [i64::MAX; 3],
             hi: [i64::MIN; 3],
@@ -147,8 +151,12 @@ impl Unit {
     /// a finer level's set, as the smallest piece a coarser level's sets are made of.
     pub fn union_of(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
         let mut u = Unit::empty(ball);
+        u.seed.r2 = i64::MIN;
         for &k in ids {
             let v = &units[k as usize];
+            if v.seed.r2 > u.seed.r2 {
+                u.seed = v.seed;
+            }
             // The farthest-voxel scans skip a unit by its ball: the ball must hold it.
             debug_assert!((0..v.pts.x.len()).all(|i| dist2(v.pts.voxel(i), ball.c) <= ball.r2));
             // (The farthest voxel of a union is the farthest voxel of one of its sets.)
@@ -176,6 +184,28 @@ impl Unit {
         }
         u.pts = pts;
         u
+    }
+
+    /// The union of the leaf sets `ids` as one unit (see [`union_of`](Self::union_of)), held
+    /// by the ball about its bounding box's centre through its farthest voxel.
+    pub fn group_of(units: &[Unit], ids: &[u32]) -> Unit {
+        if let [k] = *ids {
+            return Unit::union_of(units, ids, units[k as usize].ball);
+        }
+        let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+        for &k in ids {
+            for a in 0..3 {
+                lo[a] = lo[a].min(units[k as usize].lo[a]);
+                hi[a] = hi[a].max(units[k as usize].hi[a]);
+            }
+        }
+        let c: [i64; 3] = std::array::from_fn(|a| (lo[a] + hi[a]) * Q / 2);
+        let r2 = ids
+            .iter()
+            .map(|&k| max_dist2(&units[k as usize].pts, c))
+            .max()
+            .unwrap_or(0);
+        Unit::union_of(units, ids, FBall { c, r2 })
     }
 }
 
@@ -430,13 +460,6 @@ impl Counts {
         };
         lock().insert(key, entry);
         r
-    }
-
-    /// Forgets the counts (between levels).
-    pub fn clear(&self) {
-        for s in &self.shards {
-            s.lock().unwrap_or_else(|e| e.into_inner()).clear();
-        }
     }
 }
 

@@ -29,12 +29,12 @@ pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) 
         .collect();
     let w: Vec<u64> = sample.iter().map(|&k| units[k as usize].count).collect();
     let ball = |k: u32| {
-        let b = units[k as usize].ball;
+        let b = units[k as usize].seed;
         let c: [f64; 3] = std::array::from_fn(|a| b.c[a] as f64 / Q as f64);
         (c, (b.r2.max(0) as f64).sqrt() / Q as f64)
     };
     let mut cand: Vec<u32> = ids.clone();
-    cand.sort_by_key(|&k| (std::cmp::Reverse(units[k as usize].ball.r2), k));
+    cand.sort_by_key(|&k| (std::cmp::Reverse(units[k as usize].seed.r2), k));
     // The largest inscribed balls, and an even sample of the rest (thin parts have only
     // small ones).
     let top = if m <= 16 { 192 } else { 96 };

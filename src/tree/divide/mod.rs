@@ -4,7 +4,8 @@
 //! (1, B, B², …, or an exact budget). Each split is a 2-means of the leaf sets refined by power
 //! (a set goes to the half that needs to grow least to hold it); at each recorded level the
 //! sets may move between siblings (Lloyd rounds), and the coarse levels try moves out of the
-//! Lloyd minimum (`regroup.rs`). Every level's sets are unions of the finer level's sets, so
+//! Lloyd minimum (`regroup.rs`). Coarse levels are divided in groups of leaf sets
+//! (`grain.rs`). Every level's sets are unions of the finer level's sets, so
 //! each voxel's chain of spheres contains it (G2p), and each sphere is fitted to its own
 //! voxels (G1).
 use super::fit::{fit_parent, max_dist2, Counts, Pts, Start, Unit};
@@ -16,8 +17,10 @@ use std::hash::{Hash, Hasher};
 use std::sync::Mutex;
 
 mod cover;
+mod grain;
 mod regroup;
 use cover::cover_pieces;
+use grain::Grain;
 use regroup::{regroup, relocate};
 
 /// One recorded level.
@@ -128,7 +131,8 @@ fn make_from(
     }
 }
 
-/// The leaf sets, and the fits made of their unions so far in this level: the ways of cutting
+/// A level's pieces (the leaf sets, or groups of them: [`Grain`]), and the fits made of their
+/// unions so far in this level: the ways of cutting
 /// a set and their Lloyd rounds often fit the same list of leaf sets again (12–24 % of the
 /// fits on bunny-128 before the warm refits), and a fit depends only on the list (in order),
 /// the search flag and where it starts.
@@ -174,12 +178,6 @@ impl Units<'_> {
             .or_default()
             .push((ids.to_vec(), from, b, e));
         (b, e)
-    }
-
-    /// Forgets the fits (between levels: a level's sets are not fitted again below it).
-    fn forget(&self) {
-        self.fits.lock().unwrap_or_else(|e| e.into_inner()).clear();
-        self.counts.clear();
     }
 }
 
@@ -607,7 +605,8 @@ const REGROUP: usize = 8;
 /// fitted spheres, which `--nested` spheres are not: measured there, they help at 8 spheres on
 /// Al.100 and cost up to 17 % at 64 on bunny-128). `after(i, n)` hears each recorded level;
 /// once `cancelled()`, the sets stop splitting and the levels so far come back (the caller
-/// reports the cancellation).
+/// reports the cancellation). Coarse levels move groups of leaf sets, not each one
+/// ([`Grain`]).
 pub fn divide(
     obj: &Objects,
     units: &[Unit],
@@ -616,26 +615,56 @@ pub fn divide(
     cancelled: &(dyn Fn() -> bool + Sync),
     after: &mut dyn FnMut(usize, usize),
 ) -> Vec<Snapshot> {
-    let units = &Units {
-        list: units,
-        counts: Counts::default(),
-        fits: Mutex::default(),
-    };
-    let all: Vec<u32> = (0..units.len() as u32).collect();
-    let mut alive: Vec<Node> = vec![make(obj, units, all, 0, true)];
-    let mut out: Vec<Snapshot> = Vec::new();
+    divide_in(obj, units, targets, moves, grain::RULE, cancelled, after)
+}
+
+/// [`divide`], each level in the pieces `rule` gives it ([`Grain`]).
+fn divide_in(
+    obj: &Objects,
+    units: &[Unit],
+    targets: &[usize],
+    moves: bool,
+    rule: grain::Rule,
+    cancelled: &(dyn Fn() -> bool + Sync),
+    after: &mut dyn FnMut(usize, usize),
+) -> Vec<Snapshot> {
+    let leaves = units;
     // The finer level cut only for the regroup (see `REGROUP`): the last step of `targets`
     // once more, at least twice as many sets.
     let hidden = match *targets {
-        [.., p, t] if moves && (2..=REGROUP).contains(&t) && t < units.len() => {
-            Some((t * (t / p.max(1)).max(2)).min(units.len()))
+        [.., p, t] if moves && (2..=REGROUP).contains(&t) && t < leaves.len() => {
+            Some((t * (t / p.max(1)).max(2)).min(leaves.len()))
         }
         _ => None,
     };
+    let mut grain = Grain::for_level(leaves, targets.first().copied().unwrap_or(1), rule);
+    let mut alive: Vec<Node> = {
+        let units = &Units {
+            list: grain.units(leaves),
+            counts: Counts::default(),
+            fits: Mutex::default(),
+        };
+        let all: Vec<u32> = (0..units.len() as u32).collect();
+        vec![make(obj, units, all, 0, true)]
+    };
+    let mut out: Vec<Snapshot> = Vec::new();
     for &k in targets.iter().chain(&hidden) {
         if cancelled() {
             break;
         }
+        // This level's pieces: the sets so far, as whole pieces of its (finer) grain.
+        let finer = Grain::for_level(leaves, k, rule);
+        for n in alive.iter_mut() {
+            n.units = finer.pieces_of(&grain.leaves_of(&n.units));
+            n.split = None;
+            n.tried = false;
+        }
+        grain = finer;
+        let units = &Units {
+            list: grain.units(leaves),
+            counts: Counts::default(),
+            fits: Mutex::default(),
+        };
         let m = if out.is_empty() {
             vec![k]
         } else {
@@ -725,18 +754,17 @@ pub fn divide(
             } else {
                 alive.iter().map(|n| n.anc).collect()
             },
-            units: alive.iter().map(|n| n.units.clone()).collect(),
+            units: alive.iter().map(|n| grain.leaves_of(&n.units)).collect(),
         });
         for (i, n) in alive.iter_mut().enumerate() {
             n.anc = i as u32;
         }
-        units.forget();
         if out.len() <= targets.len() {
             after(out.len() - 1, alive.len());
         }
     }
     if moves {
-        regroup(obj, units.list, &mut out, REGROUP, cancelled);
+        regroup(obj, leaves, &mut out, REGROUP, cancelled);
     }
     out.truncate(targets.len());
     out

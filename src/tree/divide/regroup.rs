@@ -215,7 +215,8 @@ fn drop_and_split(obj: &Objects, atoms: &Units, cur: &[Node], i: usize) -> Optio
 
 #[cfg(test)]
 mod tests {
-    use super::super::{divide, Snapshot};
+    use super::super::grain::{Grain, Rule};
+    use super::super::{divide, divide_in, Snapshot};
     use super::relocate;
     use crate::tree::fit::units;
     use crate::tree::lattice::{dist2, union_counts, FBall, Q};
@@ -362,6 +363,71 @@ mod tests {
             }
         }
         assert!(better > 0, "the moves never lowered the excess");
+    }
+
+    /// Levels divided in groups of leaf sets (a rule that groups these small shapes' leaf sets)
+    /// still partition the leaf sets, refine each other and cover every voxel; the groups nest
+    /// from level to level and each group's ball holds its voxels.
+    #[test]
+    fn grouped_leaf_sets_keep_the_levels_refining_and_covering() {
+        let rule = Rule {
+            per_sphere: 2,
+            min_pieces: 8,
+        };
+        let mut grouped = 0;
+        for seed in 1..=12 {
+            let (obj, leaf_of, leaf_balls) = shape(seed);
+            let us = units(&obj, &leaf_of, &leaf_balls);
+            let n = us.len();
+            let targets = [1, 4, 16];
+            let grains: Vec<Grain> = targets
+                .iter()
+                .map(|&k| Grain::for_level(&us, k, rule))
+                .collect();
+            grouped += grains.iter().filter(|g| g.groups().is_some()).count();
+            for (g, &k) in grains.iter().zip(&targets) {
+                let Some(m) = g.groups() else { continue };
+                assert!(m >= (k * 2).max(8) && m < n, "seed {seed}: {m} groups for {k}");
+                // Each group's leaf sets, and its ball holding every voxel of them.
+                let mut seen = vec![false; n];
+                for p in 0..m as u32 {
+                    let leaf = g.leaves_of(&[p]);
+                    assert_eq!(g.pieces_of(&leaf), vec![p], "seed {seed}: group {p}");
+                    for &l in &leaf {
+                        assert!(!seen[l as usize], "seed {seed}: leaf set {l} in two groups");
+                        seen[l as usize] = true;
+                    }
+                    let u = &g.units(&us)[p as usize];
+                    let biggest = leaf.iter().map(|&l| us[l as usize].ball.r2).max();
+                    assert_eq!(Some(u.seed.r2), biggest, "seed {seed}: group {p}'s seed");
+                    let mut k = 0;
+                    for r in 0..obj.rows() {
+                        let (y, z) = obj.row_yz(r);
+                        for i in obj.row(r) {
+                            if leaf.contains(&leaf_of[k]) {
+                                let v = [obj.xs[i] as i64, y, z];
+                                assert!(dist2(v, u.ball.c) <= u.ball.r2, "seed {seed}: {v:?}");
+                            }
+                            k += 1;
+                        }
+                    }
+                }
+                assert!(seen.iter().all(|&b| b), "seed {seed}: a leaf set in no group");
+            }
+            // A coarser level's groups are whole groups of every finer level.
+            for w in grains.windows(2) {
+                for p in 0..w[0].groups().unwrap_or(n) as u32 {
+                    let leaf = w[0].leaves_of(&[p]);
+                    assert_eq!(w[1].leaves_of(&w[1].pieces_of(&leaf)), leaf, "seed {seed}");
+                }
+            }
+            for moves in [true, false] {
+                let snaps = divide_in(&obj, &us, &targets, moves, rule, &|| false, &mut |_, _| {});
+                assert_eq!(snaps.len(), 3, "seed {seed}");
+                check_levels(&obj, &leaf_of, n, &snaps, &format!("seed {seed} grouped"));
+            }
+        }
+        assert!(grouped > 12, "the rule grouped {grouped} levels: the test decides nothing");
     }
 
     #[test]
