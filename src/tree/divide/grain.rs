@@ -28,6 +28,8 @@ pub(super) const RULE: Rule = Rule {
 
 /// The pieces of one level: the leaf sets themselves, or groups of them.
 pub(super) struct Grain {
+    /// The grid: cells of `2^j` voxels (`None`: the leaf sets themselves).
+    grid: Option<u32>,
     /// The groups (`None`: the leaf sets).
     list: Option<Vec<Unit>>,
     /// Each group's leaf sets, ascending.
@@ -61,28 +63,47 @@ fn groups(leaves: &[Unit], j: u32) -> Vec<Vec<u32>> {
     out
 }
 
-impl Grain {
-    /// The pieces for a level of `k` spheres: the coarsest grid with enough cells.
-    pub(super) fn for_level(leaves: &[Unit], k: usize, rule: Rule) -> Grain {
-        let need = k.saturating_mul(rule.per_sphere).max(rule.min_pieces);
-        let mut best: Option<Vec<Vec<u32>>> = None;
-        if leaves.len() > need {
-            // (Cells of 2^31 voxels hold every lattice point of a volume.)
-            for j in 1..31 {
-                let g = groups(leaves, j);
-                if g.len() < need {
-                    break;
-                }
-                best = Some(g);
-            }
+/// How many cells of the grid of `2^j` voxels hold a leaf set's centroid.
+fn cells(leaves: &[Unit], j: u32) -> usize {
+    let mut keys: Vec<[i64; 3]> = leaves.iter().map(|u| cell(u, j)).collect();
+    keys.par_sort_unstable();
+    keys.dedup();
+    keys.len()
+}
+
+/// The grid (of `2^j` voxels) a level of `k` spheres is divided on: the coarsest with enough
+/// cells; `None`: the leaf sets themselves (no grid groups any).
+pub(super) fn grid_for(leaves: &[Unit], k: usize, rule: Rule) -> Option<u32> {
+    let need = k.saturating_mul(rule.per_sphere).max(rule.min_pieces);
+    if leaves.len() <= need {
+        return None;
+    }
+    let mut best = None;
+    // (Cells of 2^31 voxels hold every lattice point of a volume.)
+    for j in 1..31 {
+        let n = cells(leaves, j);
+        if n < need {
+            break;
         }
-        let Some(members) = best.filter(|g| g.len() < leaves.len()) else {
+        if n < leaves.len() {
+            best = Some(j);
+        }
+    }
+    best
+}
+
+impl Grain {
+    /// The pieces of the grid `grid` ([`grid_for`]).
+    pub(super) fn new(leaves: &[Unit], grid: Option<u32>) -> Grain {
+        let Some(j) = grid else {
             return Grain {
+                grid,
                 list: None,
                 members: Vec::new(),
                 piece_of: Vec::new(),
             };
         };
+        let members = groups(leaves, j);
         let list: Vec<Unit> = members
             .par_iter()
             .map(|ids| Unit::group_of(leaves, ids))
@@ -94,10 +115,22 @@ impl Grain {
             }
         }
         Grain {
+            grid,
             list: Some(list),
             members,
             piece_of,
         }
+    }
+
+    /// The pieces for a level of `k` spheres.
+    #[cfg(test)]
+    pub(super) fn for_level(leaves: &[Unit], k: usize, rule: Rule) -> Grain {
+        Grain::new(leaves, grid_for(leaves, k, rule))
+    }
+
+    /// Its grid.
+    pub(super) fn grid(&self) -> Option<u32> {
+        self.grid
     }
 
     /// How many groups (`None`: the leaf sets themselves).

@@ -637,7 +637,8 @@ fn divide_in(
         }
         _ => None,
     };
-    let mut grain = Grain::for_level(leaves, targets.first().copied().unwrap_or(1), rule);
+    let first = targets.first().copied().unwrap_or(1);
+    let mut grain = Grain::new(leaves, grain::grid_for(leaves, first, rule));
     let mut alive: Vec<Node> = {
         let units = &Units {
             list: grain.units(leaves),
@@ -652,14 +653,17 @@ fn divide_in(
         if cancelled() {
             break;
         }
-        // This level's pieces: the sets so far, as whole pieces of its (finer) grain.
-        let finer = Grain::for_level(leaves, k, rule);
-        for n in alive.iter_mut() {
-            n.units = finer.pieces_of(&grain.leaves_of(&n.units));
-            n.split = None;
-            n.tried = false;
+        // This level's pieces: the sets so far, as whole pieces of its (finer) grid.
+        let grid = grain::grid_for(leaves, k, rule);
+        if grid != grain.grid() {
+            let finer = Grain::new(leaves, grid);
+            for n in alive.iter_mut() {
+                n.units = finer.pieces_of(&grain.leaves_of(&n.units));
+                n.split = None;
+                n.tried = false;
+            }
+            grain = finer;
         }
-        grain = finer;
         let units = &Units {
             list: grain.units(leaves),
             counts: Counts::default(),
