@@ -38,10 +38,12 @@ const WARM_STEP: i64 = 32;
 /// against 24: as tight on average (±5 % shape by shape, either way), a third less build time.
 const SCORE_ROWS: i64 = 12;
 
-/// A leaf set (the voxels of one leaf's power label): its leaf ball and the voxels that can be
-/// farthest from a centre.
+/// A leaf set (the voxels of one leaf's power label), or a group of them (a coarse level's
+/// piece, [`Unit::group_of`]): a ball that holds it and the voxels that can be farthest from a
+/// centre.
 pub struct Unit {
-    /// The leaf ball (holds the set).
+    /// A ball that holds the set: a leaf set's leaf ball (inscribed), a group's ball about its
+    /// box centre.
     pub ball: FBall,
     /// The largest leaf ball (inscribed: the object holds it) among the leaf sets it is made
     /// of: the seeds of a cover. The leaf ball for a leaf set.
@@ -304,8 +306,8 @@ pub fn units(obj: &Objects, cl: &[u32], balls: &[FBall]) -> Vec<Unit> {
     units
 }
 
-/// The voxels of a set that can be farthest from a centre, grouped by leaf set with each
-/// group's bounding ball (its leaf ball), so that a query skips the groups that cannot hold the
+/// The voxels of a set that can be farthest from a centre, grouped by unit with each
+/// group's bounding ball (its unit's ball), so that a query skips the groups that cannot hold the
 /// farthest voxel. Exact.
 struct Far<'a> {
     /// Leaf-set groups, farthest reach from `m` first: (reach, group).

@@ -11,16 +11,16 @@ struct Near {
     sum: Vec<u64>,
 }
 
-/// Cuts a set into at most `m` pieces seeded by a greedy cover: the leaf balls (inscribed,
-/// so without excess of their own), dilated by the least `δ` for which `m` of them, picked
-/// greedily by the voxels they add, reach every leaf set's centre; each leaf set then goes to
+/// Cuts a set into at most `m` pieces seeded by a greedy cover: the units' seeds (leaf balls,
+/// inscribed, so without excess of their own), dilated by the least `δ` for which `m` of them,
+/// picked greedily by the voxels they add, reach every unit's centre; each unit then goes to
 /// the seed it is nearest to in additively weighted distance `|x − c| − r`.
 pub(super) fn cover_pieces(obj: &Objects, units: &Units, node: &Node, m: usize) -> Vec<Vec<Node>> {
     let ids = &node.units;
     if m < 2 || ids.len() <= m {
         return Vec::new();
     }
-    // Coverage is tested on at most 4096 leaf sets (an even sample, weights scaled).
+    // Coverage is tested on at most 4096 pieces (an even sample, weights scaled).
     let stride = ids.len().div_ceil(4096);
     let sample: Vec<u32> = ids.iter().step_by(stride).copied().collect();
     let pos: Vec<[f64; 3]> = sample

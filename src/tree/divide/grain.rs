@@ -1,11 +1,10 @@
 //! The pieces a level is divided in. A coarse level's sets are big and few: its Lloyd rounds
 //! and moves need not move leaf sets one by one (54 000 of them at bunny-256, each scanned
 //! against every sibling in every round), only groups of them: the leaf sets whose centroids
-//! share a cell of a grid of 2^j voxels, the coarsest grid that still gives the level
-//! enough pieces ([`RULE`]). The grids of the finer levels
-//! are finer, their cells inside the coarser cells, so a level's sets are whole pieces of every
-//! finer level too. Fits stay exact: a piece keeps every voxel of its leaf sets that can be
-//! farthest from a centre.
+//! share a cell of a grid of cubes 2^j voxels on a side, the coarsest grid that still gives the
+//! level enough pieces ([`RULE`]). The grids of the finer levels are finer, their cells inside
+//! the coarser cells, so a level's sets are whole pieces of every finer level too. Fits stay
+//! exact: a piece keeps every voxel of its leaf sets that can be farthest from a centre.
 use crate::tree::fit::Unit;
 use rayon::prelude::*;
 
@@ -79,7 +78,7 @@ pub(super) fn grid_for(leaves: &[Unit], k: usize, rule: Rule) -> Option<u32> {
         return None;
     }
     let mut best = None;
-    // (Cells of 2^31 voxels hold every lattice point of a volume.)
+    // (Cells 2^30 voxels on a side hold every lattice point of a volume.)
     for j in 1..31 {
         let n = cells(leaves, j);
         if n < need {

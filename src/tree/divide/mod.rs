@@ -5,9 +5,9 @@
 //! (a set goes to the half that needs to grow least to hold it); at each recorded level the
 //! sets may move between siblings (Lloyd rounds), and the coarse levels try moves out of the
 //! Lloyd minimum (`regroup.rs`). Coarse levels are divided in groups of leaf sets
-//! (`grain.rs`). Every level's sets are unions of the finer level's sets, so
-//! each voxel's chain of spheres contains it (G2p), and each sphere is fitted to its own
-//! voxels (G1).
+//! (`grain.rs`): below, a level's "leaf sets" are its pieces, leaf sets or groups. Every
+//! level's sets are unions of the finer level's sets, so each voxel's chain of spheres
+//! contains it (G2p), and each sphere is fitted to its own voxels (G1).
 use super::fit::{fit_parent, max_dist2, Counts, Pts, Start, Unit};
 use super::lattice::{isqrt, pair_counts_sampled, union_counts_sampled, FBall, Q};
 use super::objects::Objects;
@@ -35,6 +35,8 @@ pub struct Snapshot {
 
 #[derive(Clone)]
 struct Node {
+    /// The set's pieces, ascending: ids into the level's units (leaf sets, or groups of them on
+    /// the coarse levels: [`Grain`]).
     units: Vec<u32>,
     ball: FBall,
     own: u64,
@@ -113,7 +115,7 @@ fn make_from(
     });
     let single = (ids.len() == 1).then(|| units[ids[0] as usize].ball);
     let (ball, own) = match single.filter(|b| b.excess(obj) == 0) {
-        // A single leaf set: its leaf ball holds it and, being inscribed, adds no excess.
+        // A single piece whose ball adds no excess (a leaf set: its leaf ball is inscribed).
         Some(b) => (b, 0),
         // The fit's own score (sampled rows on big sets): it only orders and shares out splits.
         None => units.fit(&ids, search, from, || {
@@ -510,7 +512,7 @@ fn more_pieces(
 }
 
 /// Children per parent for a level of `k` spheres: in proportion to each parent's own excess
-/// (to the power 0.75; at least one each, at most its number of leaf sets), largest remainders
+/// (to the power 0.75; at least one each, at most its number of pieces), largest remainders
 /// first.
 fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     let n = parents.len();

@@ -365,69 +365,103 @@ mod tests {
         assert!(better > 0, "the moves never lowered the excess");
     }
 
-    /// Levels divided in groups of leaf sets (a rule that groups these small shapes' leaf sets)
-    /// still partition the leaf sets, refine each other and cover every voxel; the groups nest
-    /// from level to level and each group's ball holds its voxels.
+    /// Levels divided in groups of leaf sets (rules that group these small shapes' leaf sets,
+    /// on one grid or on two) still partition the leaf sets, refine each other, cover every
+    /// voxel and have the sizes asked for (the regroup's hidden finer level too); the groups
+    /// nest from grid to grid, each group's ball holds its voxels and its seed is its largest
+    /// leaf ball.
     #[test]
     fn grouped_leaf_sets_keep_the_levels_refining_and_covering() {
-        let rule = Rule {
-            per_sphere: 2,
-            min_pieces: 8,
-        };
-        let mut grouped = 0;
+        let rules = [(2, 8), (2, 2)].map(|(per_sphere, min_pieces)| Rule {
+            per_sphere,
+            min_pieces,
+        });
+        let (mut grouped, mut regridded) = (0, 0);
         for seed in 1..=12 {
-            let (obj, leaf_of, leaf_balls) = shape(seed);
+            let (obj, leaf_of, mut leaf_balls) = shape(seed);
+            // Leaf balls of several sizes (each still holds its block), so that a group's
+            // largest one is a choice.
+            for (l, b) in leaf_balls.iter_mut().enumerate() {
+                b.r2 += (l as i64 * 7 % 5) * Q * Q;
+            }
             let us = units(&obj, &leaf_of, &leaf_balls);
             let n = us.len();
             let targets = [1, 4, 16];
-            let grains: Vec<Grain> = targets
-                .iter()
-                .map(|&k| Grain::for_level(&us, k, rule))
-                .collect();
-            grouped += grains.iter().filter(|g| g.groups().is_some()).count();
-            for (g, &k) in grains.iter().zip(&targets) {
-                let Some(m) = g.groups() else { continue };
-                assert!(m >= (k * 2).max(8) && m < n, "seed {seed}: {m} groups for {k}");
-                // Each group's leaf sets, and its ball holding every voxel of them.
-                let mut seen = vec![false; n];
-                for p in 0..m as u32 {
-                    let leaf = g.leaves_of(&[p]);
-                    assert_eq!(g.pieces_of(&leaf), vec![p], "seed {seed}: group {p}");
-                    for &l in &leaf {
-                        assert!(!seen[l as usize], "seed {seed}: leaf set {l} in two groups");
-                        seen[l as usize] = true;
-                    }
-                    let u = &g.units(&us)[p as usize];
-                    let biggest = leaf.iter().map(|&l| us[l as usize].ball.r2).max();
-                    assert_eq!(Some(u.seed.r2), biggest, "seed {seed}: group {p}'s seed");
-                    let mut k = 0;
-                    for r in 0..obj.rows() {
-                        let (y, z) = obj.row_yz(r);
-                        for i in obj.row(r) {
-                            if leaf.contains(&leaf_of[k]) {
-                                let v = [obj.xs[i] as i64, y, z];
-                                assert!(dist2(v, u.ball.c) <= u.ball.r2, "seed {seed}: {v:?}");
+            for rule in rules {
+                let grains: Vec<Grain> = targets
+                    .iter()
+                    .map(|&k| Grain::for_level(&us, k, rule))
+                    .collect();
+                grouped += grains.iter().filter(|g| g.groups().is_some()).count();
+                regridded += grains
+                    .windows(2)
+                    .filter(|w| w[0].grid().is_some() && w[1].grid().is_some())
+                    .filter(|w| w[0].grid() != w[1].grid())
+                    .count();
+                for (g, &k) in grains.iter().zip(&targets) {
+                    let Some(m) = g.groups() else { continue };
+                    let need = (k * rule.per_sphere).max(rule.min_pieces);
+                    assert!(m >= need && m < n, "seed {seed}: {m} groups for {k}");
+                    // Each group's leaf sets, its ball holding every voxel of them, its seed.
+                    let mut seen = vec![false; n];
+                    for p in 0..m as u32 {
+                        let leaf = g.leaves_of(&[p]);
+                        assert_eq!(g.pieces_of(&leaf), vec![p], "seed {seed}: group {p}");
+                        for &l in &leaf {
+                            assert!(!seen[l as usize], "seed {seed}: leaf set {l} twice");
+                            seen[l as usize] = true;
+                        }
+                        let u = &g.units(&us)[p as usize];
+                        let top = leaf.iter().map(|&l| us[l as usize].ball.r2).max().unwrap();
+                        let first = leaf.iter().find(|&&l| us[l as usize].ball.r2 == top);
+                        let want = us[*first.unwrap() as usize].ball;
+                        assert_eq!(u.seed, want, "seed {seed}: group {p}'s seed");
+                        let mut k = 0;
+                        for r in 0..obj.rows() {
+                            let (y, z) = obj.row_yz(r);
+                            for i in obj.row(r) {
+                                if leaf.contains(&leaf_of[k]) {
+                                    let v = [obj.xs[i] as i64, y, z];
+                                    let b = u.ball;
+                                    assert!(dist2(v, b.c) <= b.r2, "seed {seed}: {v:?}");
+                                }
+                                k += 1;
                             }
-                            k += 1;
                         }
                     }
+                    assert!(
+                        seen.iter().all(|&b| b),
+                        "seed {seed}: a leaf set in no group"
+                    );
                 }
-                assert!(seen.iter().all(|&b| b), "seed {seed}: a leaf set in no group");
-            }
-            // A coarser level's groups are whole groups of every finer level.
-            for w in grains.windows(2) {
-                for p in 0..w[0].groups().unwrap_or(n) as u32 {
-                    let leaf = w[0].leaves_of(&[p]);
-                    assert_eq!(w[1].leaves_of(&w[1].pieces_of(&leaf)), leaf, "seed {seed}");
+                // A coarser level's groups are whole groups of every finer level.
+                for w in grains.windows(2) {
+                    for p in 0..w[0].groups().unwrap_or(n) as u32 {
+                        let leaf = w[0].leaves_of(&[p]);
+                        assert_eq!(w[1].leaves_of(&w[1].pieces_of(&leaf)), leaf, "seed {seed}");
+                    }
                 }
-            }
-            for moves in [true, false] {
-                let snaps = divide_in(&obj, &us, &targets, moves, rule, &|| false, &mut |_, _| {});
-                assert_eq!(snaps.len(), 3, "seed {seed}");
-                check_levels(&obj, &leaf_of, n, &snaps, &format!("seed {seed} grouped"));
+                let run = |t: &[usize], moves| {
+                    divide_in(&obj, &us, t, moves, rule, &|| false, &mut |_, _| {})
+                };
+                for moves in [true, false] {
+                    let snaps = run(&targets, moves);
+                    let sizes: Vec<usize> = snaps.iter().map(|s| s.balls.len()).collect();
+                    assert_eq!(sizes, targets, "seed {seed} moves {moves}");
+                    check_levels(&obj, &leaf_of, n, &snaps, &format!("seed {seed} grouped"));
+                }
+                // A budget of 4 cuts a finer level for the regroup and drops it.
+                let snaps = run(&[1, 4], true);
+                let sizes: Vec<usize> = snaps.iter().map(|s| s.balls.len()).collect();
+                assert_eq!(sizes, [1, 4], "seed {seed}: budget of 4");
+                check_levels(&obj, &leaf_of, n, &snaps, &format!("seed {seed} budget"));
             }
         }
-        assert!(grouped > 12, "the rule grouped {grouped} levels: the test decides nothing");
+        assert!(
+            grouped > 24,
+            "{grouped} levels grouped: the test decides nothing"
+        );
+        assert!(regridded > 0, "no level changed from one grid to another");
     }
 
     #[test]
