@@ -153,15 +153,26 @@ fn link_past(children: &mut [Sphere], gone: &[Sphere]) {
 /// as much as a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one
 /// sphere than as eight): at no budget is it the better choice. Its children link to its parents, so each
 /// voxel's chain keeps a sphere at every remaining level that holds it (G2p), and nested
-/// spheres stay nested (G2). The root and the exact leaves (`exact`) always stay.
-pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) {
+/// spheres stay nested (G2). The root and the exact leaves (`exact`) always stay. Returns, for
+/// each level left out, a line that says so.
+pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) -> Vec<String> {
     let mut exact = exact.to_vec();
+    let mut said = Vec::new();
     let mut i = 1;
     while i < levels.len() {
         // The kept levels' excess only falls, so the last kept one is the least so far.
         let e = levels[i].extra_voxels;
         if !exact[i] && e > 0 && e >= levels[i - 1].extra_voxels {
             let gone = levels.remove(i);
+            let above = &levels[i - 1];
+            said.push(format!(
+                "level of {} spheres left out: {:.3} % excess, no less than the {:.3} % of the \
+                 level of {} above it",
+                gone.spheres.len(),
+                gone.error_percent,
+                above.error_percent,
+                above.spheres.len()
+            ));
             exact.remove(i);
             if let Some(next) = levels.get_mut(i) {
                 link_past(&mut next.spheres, &gone.spheres);
@@ -170,6 +181,7 @@ pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) {
             i += 1;
         }
     }
+    said
 }
 
 /// The object voxels outside every ball of `balls` (ascending, each once), from a bitmap of the

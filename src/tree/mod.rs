@@ -488,7 +488,9 @@ pub fn build_with<B: Backend>(
     }
     drop(finest);
     if opts.algorithm == Algorithm::Tight {
-        budget::drop_dominated(&mut out_levels, &exact);
+        for line in budget::drop_dominated(&mut out_levels, &exact) {
+            rep.note(line)?;
+        }
     }
     st.error += t.elapsed();
     st.total = t0.elapsed();

@@ -81,17 +81,26 @@ pub(super) fn levels<B: Backend>(
     let cancelled = move || token.as_ref().is_some_and(|t| t.is_cancelled());
     let levels_to_divide = sizes.len().max(1);
     let moves = !opts.nested;
-    let mut snaps = divide(objects, &units, &sizes, moves, &cancelled, &mut |i, n| {
-        let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
-        // A cancellation shows through `cancelled` and the check below.
-        let _ = rep.say(
-            Phase::Note,
-            0,
-            n,
-            frac,
-            format!("divided: {n} sets ({} of {levels_to_divide} levels)", i + 1),
-        );
-    });
+    let budget = opts.max_spheres;
+    let mut snaps = divide(
+        objects,
+        &units,
+        &sizes,
+        moves,
+        budget,
+        &cancelled,
+        &mut |i, n| {
+            let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
+            // A cancellation shows through `cancelled` and the check below.
+            let _ = rep.say(
+                Phase::Note,
+                0,
+                n,
+                frac,
+                format!("divided: {n} sets ({} of {levels_to_divide} levels)", i + 1),
+            );
+        },
+    );
     drop(units);
     rep.check()?;
     let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());

@@ -999,3 +999,43 @@ fn a_closed_pipe_is_not_a_panic() {
         let _ = std::fs::remove_file(&out);
     }
 }
+
+/// A level left out because it holds no less excess than a coarser one is said on `-v`, with
+/// both excesses, and is absent from the tree (sphere-30: one sphere beats 8 and 64).
+#[test]
+fn a_level_left_out_is_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tree.json");
+    let input = data("volgallery/sphere-30.vol");
+    let o = hdma(&[
+        "--backend",
+        "cpu",
+        "-v",
+        "build",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let said: Vec<&str> = err.lines().filter(|l| l.contains(" left out: ")).collect();
+    assert!(!said.is_empty(), "no level said left out: {err}");
+    let tree: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let sizes: Vec<usize> = tree["levels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["spheres"].as_array().unwrap().len())
+        .collect();
+    for line in said {
+        let n: usize = line
+            .split("level of ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no size in {line:?}"));
+        assert!(!sizes.contains(&n), "{line:?} but the tree has {sizes:?}");
+        assert!(line.contains("% excess, no less than the "), "{line:?}");
+    }
+}

@@ -560,7 +560,10 @@ fn allocate(parents: &[Node], k: usize) -> Vec<usize> {
     m
 }
 
-/// Levels of at most this many spheres get every way of cutting and the Lloyd rounds.
+/// Levels of at most this many spheres get every way of cutting and the Lloyd rounds (and a
+/// budget's level at any size: bunny-128 `--max-spheres 2048` 4.8 → 2.8 % excess, Torus_Knot-128's
+/// 2048 spheres 2.7 % where the cheap way left more excess than its 512 spheres'; 1.1–1.3× the
+/// time of such a build).
 const FULL_EFFORT: usize = 1024;
 
 /// Of the ways of cutting a set, this many (the least excess as cut) go through the Lloyd
@@ -608,24 +611,29 @@ const REGROUP: usize = 8;
 /// Al.100 and cost up to 17 % at 64 on bunny-128). `after(i, n)` hears each recorded level;
 /// once `cancelled()`, the sets stop splitting and the levels so far come back (the caller
 /// reports the cancellation). Coarse levels move groups of leaf sets, not each one
-/// ([`Grain`]).
+/// ([`Grain`]). The level of `budget` spheres (an exact budget asked for) gets every way of
+/// cutting and the Lloyd rounds at any size (see [`FULL_EFFORT`]).
 pub fn divide(
     obj: &Objects,
     units: &[Unit],
     targets: &[usize],
     moves: bool,
+    budget: Option<usize>,
     cancelled: &(dyn Fn() -> bool + Sync),
     after: &mut dyn FnMut(usize, usize),
 ) -> Vec<Snapshot> {
-    divide_in(obj, units, targets, moves, grain::RULE, cancelled, after)
+    let rule = grain::RULE;
+    divide_in(obj, units, targets, moves, budget, rule, cancelled, after)
 }
 
 /// [`divide`], each level in the pieces `rule` gives it ([`Grain`]).
+#[allow(clippy::too_many_arguments)]
 fn divide_in(
     obj: &Objects,
     units: &[Unit],
     targets: &[usize],
     moves: bool,
+    budget: Option<usize>,
     rule: grain::Rule,
     cancelled: &(dyn Fn() -> bool + Sync),
     after: &mut dyn FnMut(usize, usize),
@@ -690,7 +698,7 @@ fn divide_in(
                 // Several ways to cut the set; the one with the least excess wins.
                 // Levels of many spheres take the cheapest way only.
                 // The ways run side by side (the coarse levels have few parents to share out).
-                let full = k <= FULL_EFFORT;
+                let full = k <= FULL_EFFORT || budget == Some(k);
                 let ((gain, covers), worst) = rayon::join(
                     || {
                         rayon::join(

@@ -333,7 +333,8 @@ mod tests {
             let (obj, leaf_of, leaf_balls) = shape(seed);
             let us = units(&obj, &leaf_of, &leaf_balls);
             let n = us.len();
-            let run = |t: &[usize], moves| divide(&obj, &us, t, moves, &|| false, &mut |_, _| {});
+            let run =
+                |t: &[usize], moves| divide(&obj, &us, t, moves, None, &|| false, &mut |_, _| {});
             let (with, without) = (run(&[1, 8, 64], true), run(&[1, 8, 64], false));
             check_levels(&obj, &leaf_of, n, &with, &format!("seed {seed}"));
             check_levels(
@@ -442,7 +443,7 @@ mod tests {
                     }
                 }
                 let run = |t: &[usize], moves| {
-                    divide_in(&obj, &us, t, moves, rule, &|| false, &mut |_, _| {})
+                    divide_in(&obj, &us, t, moves, None, rule, &|| false, &mut |_, _| {})
                 };
                 for moves in [true, false] {
                     let snaps = run(&targets, moves);
@@ -472,7 +473,7 @@ mod tests {
         for seed in 1..=12 {
             let (obj, leaf_of, leaf_balls) = shape(seed);
             let us = units(&obj, &leaf_of, &leaf_balls);
-            let snaps = divide(&obj, &us, &[1, 8], false, &|| false, &mut |_, _| {});
+            let snaps = divide(&obj, &us, &[1, 8], false, None, &|| false, &mut |_, _| {});
             let Some(level) = snaps.get(1).filter(|s| s.balls.len() >= 3) else {
                 continue;
             };
