@@ -152,6 +152,30 @@ impl Unit {
     /// The union of the leaf sets `ids` as one unit, held by `ball` (which must hold them):
     /// a finer level's set, as the smallest piece a coarser level's sets are made of.
     pub fn union_of(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
+        let u = Unit::merged(units, ids, ball);
+        // The farthest-voxel scans skip a unit by its ball: the ball must hold it (its kept
+        // points include every corner of its hull).
+        debug_assert!((0..u.pts.x.len()).all(|i| dist2(u.pts.voxel(i), ball.c) <= ball.r2));
+        u
+    }
+
+    /// The union of the leaf sets `ids` as one unit (see [`union_of`](Self::union_of)), held
+    /// by the ball about its bounding box's centre through its farthest voxel.
+    pub fn group_of(units: &[Unit], ids: &[u32]) -> Unit {
+        if let [k] = *ids {
+            return Unit::union_of(units, ids, units[k as usize].ball);
+        }
+        let mut u = Unit::merged(units, ids, FBall { c: [0; 3], r2: 0 });
+        let c: [i64; 3] = std::array::from_fn(|a| (u.lo[a] + u.hi[a]) * Q / 2);
+        u.ball = FBall {
+            c,
+            r2: max_dist2(&u.pts, c),
+        };
+        u
+    }
+
+    /// The union of the leaf sets `ids`, its ball set to `ball` as given.
+    fn merged(units: &[Unit], ids: &[u32], ball: FBall) -> Unit {
         let mut u = Unit::empty(ball);
         u.seed.r2 = i64::MIN;
         for &k in ids {
@@ -159,8 +183,6 @@ impl Unit {
             if v.seed.r2 > u.seed.r2 {
                 u.seed = v.seed;
             }
-            // The farthest-voxel scans skip a unit by its ball: the ball must hold it.
-            debug_assert!((0..v.pts.x.len()).all(|i| dist2(v.pts.voxel(i), ball.c) <= ball.r2));
             // (The farthest voxel of a union is the farthest voxel of one of its sets.)
             u.pts.x.extend_from_slice(&v.pts.x);
             u.pts.y.extend_from_slice(&v.pts.y);
@@ -186,28 +208,6 @@ impl Unit {
         }
         u.pts = pts;
         u
-    }
-
-    /// The union of the leaf sets `ids` as one unit (see [`union_of`](Self::union_of)), held
-    /// by the ball about its bounding box's centre through its farthest voxel.
-    pub fn group_of(units: &[Unit], ids: &[u32]) -> Unit {
-        if let [k] = *ids {
-            return Unit::union_of(units, ids, units[k as usize].ball);
-        }
-        let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
-        for &k in ids {
-            for a in 0..3 {
-                lo[a] = lo[a].min(units[k as usize].lo[a]);
-                hi[a] = hi[a].max(units[k as usize].hi[a]);
-            }
-        }
-        let c: [i64; 3] = std::array::from_fn(|a| (lo[a] + hi[a]) * Q / 2);
-        let r2 = ids
-            .iter()
-            .map(|&k| max_dist2(&units[k as usize].pts, c))
-            .max()
-            .unwrap_or(0);
-        Unit::union_of(units, ids, FBall { c, r2 })
     }
 }
 

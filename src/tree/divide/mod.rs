@@ -647,8 +647,13 @@ fn divide_in(
         }
         _ => None,
     };
-    let first = targets.first().copied().unwrap_or(1);
-    let mut grain = Grain::new(leaves, grain::grid_for(leaves, first, rule));
+    let sizes: Vec<usize> = targets.iter().chain(&hidden).copied().collect();
+    // Each level's grid, the root's that of the first level.
+    let grids: Vec<Option<u32>> = sizes
+        .iter()
+        .map(|&k| grain::grid_for(leaves, k, rule))
+        .collect();
+    let mut grain = Grain::new(leaves, grids.first().copied().flatten());
     let mut alive: Vec<Node> = {
         let units = &Units {
             list: grain.units(leaves),
@@ -659,12 +664,11 @@ fn divide_in(
         vec![make(obj, units, all, 0, true)]
     };
     let mut out: Vec<Snapshot> = Vec::new();
-    for &k in targets.iter().chain(&hidden) {
+    for (&k, &grid) in sizes.iter().zip(&grids) {
         if cancelled() {
             break;
         }
         // This level's pieces: the sets so far, as whole pieces of its (finer) grid.
-        let grid = grain::grid_for(leaves, k, rule);
         if grid != grain.grid() {
             let finer = Grain::new(leaves, grid);
             for n in alive.iter_mut() {
