@@ -70,24 +70,13 @@ pub(super) fn shrink(
                 .par_iter()
                 .map(|&s| {
                     let c = state.snaps[l].balls[s as usize].c;
-                    // Farthest first, ties by voxel order: a heap, as only the voxels beyond
-                    // the new radius are visited.
-                    let mut heap: BinaryHeap<(i64, Reverse<u32>)> = held[s as usize]
-                        .iter()
-                        .map(|&v| (dist2(at(v), c), Reverse(v)))
-                        .collect();
-                    let mut moves = Vec::new();
-                    while let Some((d, Reverse(v))) = heap.pop() {
-                        // The nearest voxel stays: the sphere keeps one.
-                        if heap.is_empty() {
-                            return (Some(d), moves);
-                        }
-                        match state.other(at(v), l, s) {
-                            Some(t) => moves.push((v, t)),
-                            None => return (Some(d), moves),
-                        }
+                    let held = &held[s as usize];
+                    let other = |v| state.other(at(v), l, s);
+                    if held.len() >= SPREAD {
+                        spread(held, c, &at, other)
+                    } else {
+                        hand_on(held, c, &at, other)
                     }
-                    (None, moves)
                 })
                 .collect();
             for (&s, (r2, moves)) in round.iter().zip(plans) {
@@ -107,6 +96,82 @@ pub(super) fn shrink(
     chain
 }
 
+/// What one sphere at `c` holding the voxels `held` does: its voxels farthest first (ties by
+/// voxel order: a heap, as only the voxels beyond the new radius are visited) go to the chain
+/// `other` gives them, until one has none; that one and the nearer ones stay (the nearest
+/// always does: the sphere keeps one). Returns the new squared radius (none when it holds
+/// nothing) and the moves (voxel, finest sphere of its new chain).
+fn hand_on(
+    held: &[u32],
+    c: [i64; 3],
+    at: &impl Fn(u32) -> [i64; 3],
+    other: impl Fn(u32) -> Option<u32>,
+) -> (Option<i64>, Vec<(u32, u32)>) {
+    let mut heap: BinaryHeap<(i64, Reverse<u32>)> = held
+        .iter()
+        .map(|&v| (dist2(at(v), c), Reverse(v)))
+        .collect();
+    let mut moves = Vec::new();
+    while let Some((d, Reverse(v))) = heap.pop() {
+        if heap.is_empty() {
+            return (Some(d), moves);
+        }
+        match other(v) {
+            Some(t) => moves.push((v, t)),
+            None => return (Some(d), moves),
+        }
+    }
+    (None, moves)
+}
+
+/// A sphere holding at least this many voxels hands them on in parallel ([`spread`]): voxels
+/// handed on pile up in a few spheres (bunny-256's 4096-sphere level: up to 72 000 in one, most
+/// of them handed on again), which would otherwise run alone at the end of their round.
+const SPREAD: usize = 4096;
+
+/// Voxels handed on per parallel batch in [`spread`] (the work past the first voxel kept is
+/// thrown away: at most one batch).
+const BATCH: usize = 2048;
+
+/// [`hand_on`], the same answer, with `other` asked for a batch of voxels at a time in
+/// parallel: it depends only on the other spheres, which this sphere's moves do not change.
+fn spread(
+    held: &[u32],
+    c: [i64; 3],
+    at: &(impl Fn(u32) -> [i64; 3] + Sync),
+    other: impl Fn(u32) -> Option<u32> + Sync,
+) -> (Option<i64>, Vec<(u32, u32)>) {
+    let mut order: Vec<(Reverse<i64>, u32)> = held
+        .par_iter()
+        .map(|&v| (Reverse(dist2(at(v), c)), v))
+        .collect();
+    // Farthest first, ties by voxel order: the nearest voxel, the last, always stays.
+    let Some(nearest) = order.iter().copied().max() else {
+        return (None, Vec::new());
+    };
+    let mut moves = Vec::new();
+    let mut rest = &mut order[..];
+    loop {
+        // The next batch in order, found without sorting the rest (most spheres stop early).
+        if rest.len() > BATCH {
+            rest.select_nth_unstable(BATCH);
+        }
+        let (batch, after) = rest.split_at_mut(BATCH.min(rest.len()));
+        batch.sort_unstable();
+        let found: Vec<Option<u32>> = batch
+            .par_iter()
+            .map(|&(_, v)| if v == nearest.1 { None } else { other(v) })
+            .collect();
+        for (&(Reverse(d), v), t) in batch.iter().zip(found) {
+            match t {
+                Some(t) => moves.push((v, t)),
+                None => return (Some(d), moves),
+            }
+        }
+        rest = after;
+    }
+}
+
 /// The spheres of a level in rounds of spheres that pairwise share no lattice point, by
 /// greedy colouring in decreasing radius.
 fn rounds(balls: &[FBall], d: usize, voxels: usize) -> Vec<Vec<u32>> {
@@ -117,12 +182,18 @@ fn rounds(balls: &[FBall], d: usize, voxels: usize) -> Vec<Vec<u32>> {
     let mut colour = vec![u32::MAX; balls.len()];
     let mut out: Vec<Vec<u32>> = Vec::new();
     let mut used: Vec<bool> = Vec::new();
+    // For each sphere, the last sphere whose query met it: one listed in several of the cells
+    // a query meets is tested once.
+    let mut seen = vec![u32::MAX; balls.len()];
     for s in order {
         let b = balls[s as usize];
         used.clear();
         index.meeting(&b, |t| {
             let c = colour[t as usize];
-            if c != u32::MAX && t != s && overlap(b, balls[t as usize]) {
+            if c == u32::MAX || std::mem::replace(&mut seen[t as usize], s) == s {
+                return;
+            }
+            if t != s && overlap(b, balls[t as usize]) {
                 if used.len() <= c as usize {
                     used.resize(c as usize + 1, false);
                 }
@@ -151,7 +222,12 @@ fn dist2_c(a: [i64; 3], b: [i64; 3]) -> i64 {
 
 /// The voxels of each sphere of a level (`anc`: the sphere above each finest sphere).
 fn by_sphere(chain: &[u32], anc: &[u32], n: usize) -> Vec<Vec<u32>> {
-    let mut held: Vec<Vec<u32>> = vec![Vec::new(); n];
+    // Counted first, so that each list is allocated once (3.3 M voxels at bunny-256).
+    let mut count = vec![0usize; n];
+    for &t in chain {
+        count[anc[t as usize] as usize] += 1;
+    }
+    let mut held: Vec<Vec<u32>> = count.into_iter().map(Vec::with_capacity).collect();
     for (v, &t) in chain.iter().enumerate() {
         held[anc[t as usize] as usize].push(v as u32);
     }
@@ -173,22 +249,29 @@ impl Chains<'_> {
         let fine = self.snaps.len() - 1;
         let inside = |b: FBall| dist2(v, b.c) <= b.r2;
         inside(self.snaps[fine].balls[t as usize])
+            && (0..fine)
+                .rev()
+                .all(|k| inside(self.snaps[k].balls[self.anc[k][t as usize] as usize]))
             && self.leaves.is_none_or(|lb| {
                 self.snaps[fine].units[t as usize]
                     .iter()
                     .any(|&u| inside(lb[u as usize]))
             })
-            && (0..fine).all(|k| inside(self.snaps[k].balls[self.anc[k][t as usize] as usize]))
     }
 
     /// The first finest sphere (in index order) whose chain holds `v` and does not pass
     /// through sphere `s` of level `l`.
     fn other(&self, v: [i64; 3], l: usize, s: u32) -> Option<u32> {
-        self.index
-            .near(v)
-            .iter()
-            .copied()
-            .find(|&t| self.anc[l][t as usize] != s && self.holds(t, v))
+        let fine = &self.snaps[self.snaps.len() - 1].balls[..];
+        let anc = &self.anc[l][..];
+        let q = v.map(|x| Q * x);
+        // The finest sphere's own test first, inline: it fails for most of the spheres
+        // listed (the chain's other tests only for those it passes).
+        self.index.near(v).iter().copied().find(|&t| {
+            let b = fine[t as usize];
+            let d2 = (q[0] - b.c[0]).pow(2) + (q[1] - b.c[1]).pow(2) + (q[2] - b.c[2]).pow(2);
+            d2 <= b.r2 && anc[t as usize] != s && self.holds(t, v)
+        })
     }
 }
 
@@ -364,6 +447,42 @@ mod tests {
                 let inside = |u: &u32| dist2(v, lb[*u as usize].c) <= lb[*u as usize].r2;
                 assert!(snaps[1].units[t as usize].iter().any(inside), "voxel {x}");
             }
+        }
+    }
+
+    /// The batched, parallel hand-on of big spheres gives the heap's answer: voxels at tied
+    /// distances, chains that end anywhere in the order (or nowhere), one voxel, none.
+    #[test]
+    fn spread_hands_on_as_the_heap_does() {
+        use rand::{seq::SliceRandom, Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for case in 0..60 {
+            let n = match case {
+                0 => 0,
+                1 => 1,
+                _ => rng.gen_range(2..3 * BATCH + 7),
+            };
+            let side = rng.gen_range(3..40i64);
+            let xyz: Vec<[i64; 3]> = (0..n)
+                .map(|_| [0; 3].map(|_: i64| rng.gen_range(0..side)))
+                .collect();
+            let at = |v: u32| xyz[v as usize];
+            let mut held: Vec<u32> = (0..n as u32).collect();
+            held.shuffle(&mut rng);
+            let c = [0; 3].map(|_: i64| rng.gen_range(0..side * Q));
+            // A voxel has no other chain with a chance that runs from never to always.
+            let p = match case % 5 {
+                0 => 0.0,
+                4 => 1.0,
+                k => rng.gen_range(0.0..0.0005) * k as f64,
+            };
+            let none: Vec<bool> = (0..n).map(|_| rng.gen_bool(p)).collect();
+            let other = |v: u32| (!none[v as usize]).then_some(v % 7);
+            assert_eq!(
+                spread(&held, c, &at, other),
+                hand_on(&held, c, &at, other),
+                "case {case}"
+            );
         }
     }
 
