@@ -82,26 +82,15 @@ impl FBall {
 
     /// Calls `f(y, x0, x1)` for every row of plane `z` (y a multiple of `ys`) that holds
     /// lattice points of the ball, in increasing y: each row's ends stepped from the previous
-    /// row's by exact integer tests (no square root per row), or for sampled rows (`ys` > 1)
-    /// by an exact integer square root each.
+    /// row's by exact integer tests (no square root per row).
     pub fn plane_rows(&self, d: usize, z: i64, ys: i64, mut f: impl FnMut(i64, i64, i64)) {
         let Some((y0, y1)) = self.y_span(d, z) else {
             return;
         };
         let cx = self.c[0];
         let rz = self.r2 - (Q * z - self.c[2]).pow(2);
-        let first = y0 + (-y0).rem_euclid(ys);
-        if ys > 1 {
-            // Sampled rows lie far apart: a square root each costs less than the steps.
-            for y in (first..=y1).step_by(ys as usize) {
-                if let Some((a, b)) = Self::span(cx, rz - (Q * y - self.c[1]).pow(2)) {
-                    f(y, a, b);
-                }
-            }
-            return;
-        }
         let (mut a, mut b) = (cx.div_euclid(Q), cx.div_euclid(Q));
-        for y in first..=y1 {
+        for y in (y0 + (-y0).rem_euclid(ys)..=y1).step_by(ys as usize) {
             let rem = rz - (Q * y - self.c[1]).pow(2);
             if rem < 0 {
                 continue;
