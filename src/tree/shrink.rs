@@ -134,7 +134,8 @@ const SPREAD: usize = 4096;
 const BATCH: usize = 2048;
 
 /// [`hand_on`], the same answer, with `other` asked for a batch of voxels at a time in
-/// parallel: it depends only on the other spheres, which this sphere's moves do not change.
+/// parallel: it depends only on the other spheres, which this sphere's moves do not change
+/// (they are applied after its round). `held` has distinct voxels (the sort leaves no ties).
 fn spread(
     held: &[u32],
     c: [i64; 3],
@@ -244,7 +245,7 @@ struct Chains<'a> {
 
 impl Chains<'_> {
     /// Whether the chain of finest sphere `t` holds voxel `v`: `t`'s ball first (the test that
-    /// fails most), then a leaf under it, then its ancestors.
+    /// fails most), then its ancestors (finest first), then a leaf under it.
     fn holds(&self, t: u32, v: [i64; 3]) -> bool {
         let fine = self.snaps.len() - 1;
         let inside = |b: FBall| dist2(v, b.c) <= b.r2;
@@ -476,7 +477,31 @@ mod tests {
                 4 => 1.0,
                 k => rng.gen_range(0.0..0.0005) * k as f64,
             };
-            let none: Vec<bool> = (0..n).map(|_| rng.gen_bool(p)).collect();
+            let mut none: Vec<bool> = (0..n).map(|_| rng.gen_bool(p)).collect();
+            // Or the first stop at a batch's edge (in the heap's order), the others after it.
+            if case % 3 == 1 && n > 0 {
+                let mut order: Vec<(Reverse<i64>, u32)> = held
+                    .iter()
+                    .map(|&v| (Reverse(dist2(at(v), c)), v))
+                    .collect();
+                order.sort_unstable();
+                let edges = [
+                    0,
+                    1,
+                    BATCH - 1,
+                    BATCH,
+                    BATCH + 1,
+                    2 * BATCH,
+                    n.saturating_sub(2),
+                    n - 1,
+                ];
+                let at_edge = edges[rng.gen_range(0..edges.len())].min(n - 1);
+                none.iter_mut().for_each(|x| *x = false);
+                for &(_, v) in &order[at_edge..] {
+                    none[v as usize] = rng.gen_bool(0.3);
+                }
+                none[order[at_edge].1 as usize] = true;
+            }
             let other = |v: u32| (!none[v as usize]).then_some(v % 7);
             assert_eq!(
                 spread(&held, c, &at, other),
