@@ -244,15 +244,15 @@ struct Chains<'a> {
 }
 
 impl Chains<'_> {
-    /// Whether the chain of finest sphere `t` holds voxel `v`: `t`'s ball first (the test that
-    /// fails most), then its ancestors (finest first), then a leaf under it.
-    fn holds(&self, t: u32, v: [i64; 3]) -> bool {
+    /// Whether the rest of the chain of finest sphere `t` holds voxel `v`, `t`'s own ball
+    /// holding it (tested first, in [`other`](Self::other)): its ancestors (finest first), then
+    /// a leaf under it.
+    fn rest_holds(&self, t: u32, v: [i64; 3]) -> bool {
         let fine = self.snaps.len() - 1;
         let inside = |b: FBall| dist2(v, b.c) <= b.r2;
-        inside(self.snaps[fine].balls[t as usize])
-            && (0..fine)
-                .rev()
-                .all(|k| inside(self.snaps[k].balls[self.anc[k][t as usize] as usize]))
+        (0..fine)
+            .rev()
+            .all(|k| inside(self.snaps[k].balls[self.anc[k][t as usize] as usize]))
             && self.leaves.is_none_or(|lb| {
                 self.snaps[fine].units[t as usize]
                     .iter()
@@ -265,13 +265,11 @@ impl Chains<'_> {
     fn other(&self, v: [i64; 3], l: usize, s: u32) -> Option<u32> {
         let fine = &self.snaps[self.snaps.len() - 1].balls[..];
         let anc = &self.anc[l][..];
-        let q = v.map(|x| Q * x);
-        // The finest sphere's own test first, inline: it fails for most of the spheres
-        // listed (the chain's other tests only for those it passes).
+        // The finest sphere's own ball first: it fails for most of the spheres listed (the
+        // rest of the chain is tested only for those it passes).
         self.index.near(v).iter().copied().find(|&t| {
             let b = fine[t as usize];
-            let d2 = (q[0] - b.c[0]).pow(2) + (q[1] - b.c[1]).pow(2) + (q[2] - b.c[2]).pow(2);
-            d2 <= b.r2 && anc[t as usize] != s && self.holds(t, v)
+            dist2(v, b.c) <= b.r2 && anc[t as usize] != s && self.rest_holds(t, v)
         })
     }
 }
