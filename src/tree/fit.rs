@@ -38,6 +38,13 @@ const WARM_STEP: i64 = 32;
 /// against 24: as tight on average (±5 % shape by shape, either way), a third less build time.
 const SCORE_ROWS: i64 = 12;
 
+/// The pattern search also tries the diagonal moves ([`diagonals`]) while its step is at
+/// least this long (1/Q voxel units: one voxel). Measured on 34 shapes (Al.100, the 64³ and
+/// 128³ gallery) against the axis moves alone: ×1.00 / ×0.99 / ×0.76 excess at 8 / 64 / 512
+/// spheres for 1.05× the CPU time; with the diagonals at every step down to 1/8 voxel,
+/// ×1.00 / ×0.98 / ×0.73 for 1.29×.
+const DIAGONAL_STEP: i64 = Q;
+
 /// A leaf set (the voxels of one leaf's power label), or a group of them (a coarse level's
 /// piece, [`Unit::group_of`]): a ball that holds it and the voxels that can be farthest from a
 /// centre.
@@ -423,6 +430,29 @@ pub(super) fn max_dist2(pts: &Pts, c: [i64; 3]) -> i64 {
     pts.max_d2(c).max(0)
 }
 
+/// The pattern search's diagonal moves: the corner directions `{−1, 1}^d` (none in 1-D).
+/// Measured on 34 shapes (Al.100, the 64³ and 128³ gallery) against the edge diagonals too
+/// (two non-zero components): tighter at 64 and 512 spheres (×0.988, ×0.945) for 0.92× the
+/// CPU time.
+fn diagonals(d: usize) -> Vec<[i64; 3]> {
+    if d < 2 {
+        return Vec::new();
+    }
+    (0..1usize << d)
+        .map(|m| {
+            std::array::from_fn(|a| {
+                if a >= d {
+                    0
+                } else if m >> a & 1 == 1 {
+                    1
+                } else {
+                    -1
+                }
+            })
+        })
+        .collect()
+}
+
 /// The scored counts of the candidate balls of one level: the ways of cutting a set and
 /// their Lloyd rounds fit overlapping sets, whose searches score the same balls again (about
 /// one count in six on bunny-128). A count stopped early is kept as a lower bound.
@@ -574,25 +604,43 @@ pub(super) fn fit_parent(
         // Measured on Al.100, bunny and dragon at 8–512 spheres: 48 steps cut the coarse levels'
         // excess 5–20 % against 24; more do not help.
         let budget = if kids.len() > 8 { 48 } else { 24 };
+        let diagonals = diagonals(d);
         while step >= 1 && evals < budget {
             let mut moved = false;
+            // The search steps back onto centres it has scored: score each once.
+            let mut try_at = |c: [i64; 3], best: &mut (u64, FBall), evals: &mut usize| {
+                let e = match seen.iter().find(|s| s.1.c == c) {
+                    Some(&s) => s,
+                    None => {
+                        let e = eval(c, best.0);
+                        seen.push(e);
+                        e
+                    }
+                };
+                *evals += 1;
+                let better = (e.0, e.1.r2) < (best.0, best.1.r2);
+                if better {
+                    *best = e;
+                }
+                better
+            };
             for a in 0..d {
                 for sgn in [-1i64, 1] {
                     let mut c = best.1.c;
                     c[a] += sgn * step;
-                    // The search steps back onto centres it has scored: score each once.
-                    let e = match seen.iter().find(|s| s.1.c == c) {
-                        Some(&s) => s,
-                        None => {
-                            let e = eval(c, best.0);
-                            seen.push(e);
-                            e
-                        }
-                    };
-                    evals += 1;
-                    if (e.0, e.1.r2) < (best.0, best.1.r2) {
-                        best = e;
+                    moved |= try_at(c, &mut best, &mut evals);
+                }
+            }
+            // Stuck along the axes: the minimum often lies along a ridge between them (a
+            // corner piece of a box-like object wants its centre moved along the diagonal,
+            // where every axis step moves the farthest voxel away), so the corner directions
+            // are tried, the first that improves taken, before the step halves.
+            if !moved && step >= DIAGONAL_STEP {
+                for v in &diagonals {
+                    let c: [i64; 3] = std::array::from_fn(|a| best.1.c[a] + v[a] * step);
+                    if try_at(c, &mut best, &mut evals) {
                         moved = true;
+                        break;
                     }
                 }
             }
@@ -602,4 +650,24 @@ pub(super) fn fit_parent(
         }
     }
     (best.1, best.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::diagonals;
+
+    /// The diagonal moves: every corner direction of the dimension once, none in 1-D.
+    #[test]
+    fn diagonals_are_the_corner_directions() {
+        assert!(diagonals(1).is_empty());
+        for d in 2..=3 {
+            let v = diagonals(d);
+            assert_eq!(v.len(), 1 << d);
+            for (i, a) in v.iter().enumerate() {
+                assert!(a[..d].iter().all(|&c| c == 1 || c == -1), "{a:?}");
+                assert!(a[d..].iter().all(|&c| c == 0), "{a:?}");
+                assert!(!v[..i].contains(a), "{a:?} twice");
+            }
+        }
+    }
 }

@@ -212,36 +212,7 @@ fn split(
     let tw: f64 = w.iter().sum();
     let m: [f64; 3] =
         std::array::from_fn(|a| cen.iter().zip(&w).map(|(c, w)| c[a] * w).sum::<f64>() / tw);
-    let far = |p: [f64; 3]| {
-        (0..cen.len())
-            .max_by(|&i, &j| d2f(cen[i], p).total_cmp(&d2f(cen[j], p)).then(j.cmp(&i)))
-            .expect("nonempty")
-    };
-    let a = far(m);
-    let b = far(cen[a]);
-    if a == b {
-        return None;
-    }
-    let (mut ca, mut cb) = (cen[a], cen[b]);
-    let mut side = vec![false; ids.len()];
-    for _ in 0..6 {
-        for (i, c) in cen.iter().enumerate() {
-            side[i] = d2f(*c, cb) < d2f(*c, ca);
-        }
-        let mut acc = [[0.0f64; 4]; 2];
-        for i in 0..cen.len() {
-            let s = side[i] as usize;
-            for k in 0..3 {
-                acc[s][k] += cen[i][k] * w[i];
-            }
-            acc[s][3] += w[i];
-        }
-        if acc[0][3] == 0.0 || acc[1][3] == 0.0 {
-            return None;
-        }
-        ca = std::array::from_fn(|k| acc[0][k] / acc[0][3]);
-        cb = std::array::from_fn(|k| acc[1][k] / acc[1][3]);
-    }
+    let mut side = two_means(&cen, &w, m, obj.d)?;
     let halves = |side: &[bool]| {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for (i, &s) in side.iter().enumerate() {
@@ -287,6 +258,66 @@ fn split(
     let (na, nb) = searched(obj, units, na, nb);
     let pair_excess = union_excess(obj, &[na.ball, nb.ball], st);
     Some(Box::new((na, nb, pair_excess)))
+}
+
+/// A 2-means of the weighted points `cen` (`m` their mean), as the side of each point: from
+/// the farthest pair (the point farthest from `m` and the point farthest from it) and from
+/// the cut through `m` across each axis, 6 Lloyd rounds each, the one of least weighted sum of
+/// squares kept (the farthest pair on ties). The axis cuts matter for box-like sets: there the
+/// farthest pair lies on a diagonal, the diagonal cut is a fixed point of the rounds, and the
+/// sets split from it again and again never come back to the box's octants. `None` when a
+/// side would be empty.
+fn two_means(cen: &[[f64; 3]], w: &[f64], m: [f64; 3], d: usize) -> Option<Vec<bool>> {
+    let far = |p: [f64; 3]| {
+        (0..cen.len())
+            .max_by(|&i, &j| d2f(cen[i], p).total_cmp(&d2f(cen[j], p)).then(j.cmp(&i)))
+            .expect("nonempty")
+    };
+    // Lloyd rounds from a first assignment; the sides and their sum of squares.
+    let rounds = |mut side: Vec<bool>| -> Option<(Vec<bool>, f64)> {
+        let mut cs = [[0.0f64; 3]; 2];
+        for it in 0..=5 {
+            let mut acc = [[0.0f64; 4]; 2];
+            for i in 0..cen.len() {
+                let s = side[i] as usize;
+                for k in 0..3 {
+                    acc[s][k] += cen[i][k] * w[i];
+                }
+                acc[s][3] += w[i];
+            }
+            if acc[0][3] == 0.0 || acc[1][3] == 0.0 {
+                return None;
+            }
+            cs = [0, 1].map(|s| std::array::from_fn(|k| acc[s][k] / acc[s][3]));
+            if it == 5 {
+                break;
+            }
+            for (i, c) in cen.iter().enumerate() {
+                side[i] = d2f(*c, cs[1]) < d2f(*c, cs[0]);
+            }
+        }
+        let sse = (0..cen.len())
+            .map(|i| w[i] * d2f(cen[i], cs[side[i] as usize]))
+            .sum::<f64>();
+        Some((side, sse))
+    };
+    let a = far(m);
+    let b = far(cen[a]);
+    if a == b {
+        return None;
+    }
+    let (ca, cb) = (cen[a], cen[b]);
+    let first: Vec<bool> = cen.iter().map(|c| d2f(*c, cb) < d2f(*c, ca)).collect();
+    let mut best = rounds(first);
+    for axis in 0..d {
+        let cut: Vec<bool> = cen.iter().map(|c| c[axis] > m[axis]).collect();
+        if let Some((side, sse)) = rounds(cut) {
+            if best.as_ref().is_none_or(|b| sse < b.1) {
+                best = Some((side, sse));
+            }
+        }
+    }
+    best.map(|b| b.0)
 }
 
 /// The two halves of a split, refitted with the pattern search where they were not.
@@ -791,6 +822,7 @@ fn divide_in(
 #[cfg(test)]
 mod tests {
     use super::far_side;
+    use super::{d2f, two_means};
     use crate::tree::lattice::{dist2, FBall, Q};
     use rand::{Rng, SeedableRng};
 
@@ -822,6 +854,86 @@ mod tests {
                 .sqrt();
             let loose = (d + (b.r2 as f64).sqrt() + Q as f64).powi(2);
             assert!((ub as f64) <= loose, "{b:?} from {c:?}: {ub} too loose");
+        }
+    }
+
+    fn sse(cen: &[[f64; 3]], w: &[f64], side: &[bool]) -> f64 {
+        let mut total = 0.0;
+        for s in [false, true] {
+            let (mut c, mut tw) = ([0.0; 3], 0.0);
+            for i in (0..cen.len()).filter(|&i| side[i] == s) {
+                for a in 0..3 {
+                    c[a] += cen[i][a] * w[i];
+                }
+                tw += w[i];
+            }
+            let c = c.map(|v| v / tw);
+            total += (0..cen.len())
+                .filter(|&i| side[i] == s)
+                .map(|i| w[i] * d2f(cen[i], c))
+                .sum::<f64>();
+        }
+        total
+    }
+
+    /// A cube of points is cut across an axis, through its middle (from its farthest pair,
+    /// two opposite corners, the rounds would stay on the diagonal cut).
+    #[test]
+    fn a_box_is_cut_across_an_axis() {
+        let mut cen = Vec::new();
+        for z in 0..6 {
+            for y in 0..6 {
+                for x in 0..6 {
+                    cen.push([x as f64, y as f64, z as f64]);
+                }
+            }
+        }
+        let w = vec![1.0; cen.len()];
+        let side = two_means(&cen, &w, [2.5; 3], 3).expect("a cut");
+        let axis = (0..3).find(|&a| cen.iter().zip(&side).all(|(c, &s)| s == (c[a] > 2.5)));
+        assert!(axis.is_some(), "not an axis cut: {side:?}");
+        let diagonal = two_means(&cen, &w, [2.5; 3], 0).expect("a cut");
+        assert!(sse(&cen, &w, &side) < sse(&cen, &w, &diagonal));
+    }
+
+    /// On random weighted points the cut kept is never worse (weighted sum of squares) than
+    /// the one from the farthest pair alone (`d` = 0 tries no axis), and both sides hold points.
+    #[test]
+    fn the_cut_kept_is_the_least_sum_of_squares() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        for case in 0..300 {
+            let n = rng.gen_range(2..60);
+            let d = rng.gen_range(1..=3);
+            let stretch: [f64; 3] = [0; 3].map(|_| rng.gen_range(0.2..5.0));
+            let cen: Vec<[f64; 3]> = (0..n)
+                .map(|_| {
+                    std::array::from_fn(|a| {
+                        if a < d {
+                            rng.gen_range(-1.0..1.0) * stretch[a]
+                        } else {
+                            0.0
+                        }
+                    })
+                })
+                .collect();
+            let w: Vec<f64> = (0..n).map(|_| rng.gen_range(1..100) as f64).collect();
+            let tw: f64 = w.iter().sum();
+            let m: [f64; 3] = std::array::from_fn(|a| {
+                cen.iter().zip(&w).map(|(c, w)| c[a] * w).sum::<f64>() / tw
+            });
+            let Some(side) = two_means(&cen, &w, m, d) else {
+                continue;
+            };
+            assert!(
+                side.iter().any(|&s| s) && side.iter().any(|&s| !s),
+                "case {case}"
+            );
+            if let Some(pair) = two_means(&cen, &w, m, 0) {
+                assert!(
+                    sse(&cen, &w, &side) <= sse(&cen, &w, &pair) * (1.0 + 1e-12),
+                    "case {case}"
+                );
+            }
         }
     }
 }
