@@ -7,6 +7,7 @@ use super::progress::{Phase, Reporter};
 use super::{BuildOptions, Level, Sphere, Work};
 use crate::error::Result;
 use rayon::prelude::*;
+use std::collections::HashMap;
 
 /// Cuts `levels` (finest first) to a budget of `k` spheres.
 pub(super) fn cut(
@@ -184,6 +185,54 @@ pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) -> Vec<Str
     said
 }
 
+/// Merges the spheres of a level that are the same sphere (centre, radius, discrete ball) under
+/// the same parent, coarsest level first, their children linked to the one kept: a leaf set cut
+/// in orthants (`cut_big_sets`) whose copies end under one parent, or a level's two sets that
+/// are single copies of one ball. The union of a level stays the same (its excess too), and a
+/// voxel's chain through a merged sphere passes through the kept one, the same ball (G1, G2p;
+/// G2 for nested trees, whose chains are the same spheres). Returns how many were merged.
+pub(super) fn merge_twins(levels: &mut [Level]) -> usize {
+    // (Centre and radius bits, the discrete ball, the parent.)
+    type TwinKey = (Vec<u64>, u64, Vec<u32>, i64, Option<u32>);
+    let mut merged = 0;
+    for i in 0..levels.len() {
+        let spheres = std::mem::take(&mut levels[i].spheres);
+        let mut first: HashMap<TwinKey, u32> = HashMap::new();
+        let mut new_id: Vec<u32> = Vec::with_capacity(spheres.len());
+        let mut kept: Vec<Sphere> = Vec::with_capacity(spheres.len());
+        for s in spheres {
+            let key = (
+                s.center.iter().map(|c| c.to_bits()).collect(),
+                s.radius.to_bits(),
+                s.grid.clone(),
+                s.r2,
+                s.parent,
+            );
+            // (Spheres with DAG parents are never merged: their lists could differ.)
+            let id = match first.get(&key) {
+                Some(&k) if s.dag_parents.is_none() => {
+                    merged += 1;
+                    k
+                }
+                _ => {
+                    let k = kept.len() as u32;
+                    first.entry(key).or_insert(k);
+                    kept.push(s);
+                    k
+                }
+            };
+            new_id.push(id);
+        }
+        levels[i].spheres = kept;
+        if let Some(next) = levels.get_mut(i + 1) {
+            for s in &mut next.spheres {
+                s.parent = s.parent.map(|p| new_id[p as usize]);
+            }
+        }
+    }
+    merged
+}
+
 /// The object voxels outside every ball of `balls` (ascending, each once), from a bitmap of the
 /// grid's lattice points inside them.
 fn uncovered(obj: &Objects, balls: &[FBall]) -> Vec<[i64; 3]> {
@@ -217,4 +266,102 @@ fn uncovered(obj: &Objects, balls: &[FBall]) -> Vec<[i64; 3]> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::merge_twins;
+    use crate::tree::{Level, Sphere};
+    use rand::{Rng, SeedableRng};
+
+    fn sphere(k: u32, parent: Option<u32>) -> Sphere {
+        Sphere {
+            center: vec![k as f64, 0.5, 2.0],
+            radius: 1.0 + k as f64,
+            parent,
+            grid: vec![k, 0, 2],
+            r2: k as i64,
+            dag_parents: None,
+        }
+    }
+
+    /// Random levels of spheres drawn from a few distinct ones: after the merge no level holds
+    /// the same sphere twice under one parent, every chain of every sphere before maps to a
+    /// chain of the same spheres, and each level keeps each of its distinct (sphere, parent
+    /// chain) pairs.
+    #[test]
+    fn the_same_sphere_under_the_same_parent_is_merged() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        for case in 0..300 {
+            let depth = rng.gen_range(1..5);
+            let mut levels: Vec<Level> = Vec::new();
+            for l in 0..depth {
+                let n = if l == 0 { 1 } else { rng.gen_range(1..12) };
+                let kinds = rng.gen_range(1..4);
+                let prev = levels.last().map_or(0, |p: &Level| p.spheres.len() as u32);
+                let spheres = (0..n)
+                    .map(|_| {
+                        sphere(
+                            rng.gen_range(0..kinds),
+                            (l > 0).then(|| rng.gen_range(0..prev)),
+                        )
+                    })
+                    .collect();
+                levels.push(Level {
+                    scale: 1,
+                    dims: vec![4, 4, 4],
+                    error_percent: 0.0,
+                    extra_voxels: 0,
+                    spheres,
+                });
+            }
+            // Each sphere's chain, as the spheres from the root down.
+            let chains = |levels: &[Level]| -> Vec<Vec<Vec<u32>>> {
+                let mut out: Vec<Vec<Vec<u32>>> = Vec::new();
+                for (l, lv) in levels.iter().enumerate() {
+                    let row = lv
+                        .spheres
+                        .iter()
+                        .map(|s| {
+                            let mut c = s
+                                .parent
+                                .map_or(Vec::new(), |p| out[l - 1][p as usize].clone());
+                            c.push(s.grid[0]);
+                            c
+                        })
+                        .collect();
+                    out.push(row);
+                }
+                out
+            };
+            let before = chains(&levels);
+            let total: usize = levels.iter().map(|l| l.spheres.len()).sum();
+            let merged = merge_twins(&mut levels);
+            let after = chains(&levels);
+            assert_eq!(
+                total - merged,
+                levels.iter().map(|l| l.spheres.len()).sum::<usize>(),
+                "case {case}"
+            );
+            for (l, (b, a)) in before.iter().zip(&after).enumerate() {
+                let mut want = b.clone();
+                want.sort();
+                want.dedup();
+                let mut got = a.clone();
+                got.sort();
+                assert_eq!(got.len(), a.len(), "case {case}");
+                got.dedup();
+                assert_eq!(
+                    got, want,
+                    "case {case}, level {l}: the same chains, each once"
+                );
+                for (i, s) in levels[l].spheres.iter().enumerate() {
+                    let twin = levels[l].spheres[..i]
+                        .iter()
+                        .any(|t| t.grid == s.grid && t.parent == s.parent);
+                    assert!(!twin, "case {case}, level {l}: a twin kept");
+                }
+            }
+        }
+    }
 }

@@ -491,6 +491,12 @@ pub fn build_with<B: Backend>(
         for line in budget::drop_dominated(&mut out_levels, &exact) {
             rep.note(line)?;
         }
+        let twins = budget::merge_twins(&mut out_levels);
+        if twins > 0 {
+            rep.note(format!(
+                "{twins} spheres left out: each the same sphere as another under the same parent"
+            ))?;
+        }
     }
     st.error += t.elapsed();
     st.total = t0.elapsed();

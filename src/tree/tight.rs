@@ -60,7 +60,13 @@ pub(super) fn levels<B: Backend>(
         .collect::<Result<_>>()?;
     drop(lab);
     let rdma = balls.len();
-    let (set, balls) = cut_big_sets(objects, &dims, set, balls);
+    let (set, balls) = if opts.nested {
+        // (A nested parent holds each child's whole ball: a copy under each of several
+        // parents only spreads the ball over more of them.)
+        (set, balls)
+    } else {
+        cut_big_sets(objects, &dims, set, balls, opts.max_spheres)
+    };
     st.linking += t.elapsed();
     let grids: Vec<Vec<u32>> = balls.iter().map(|b| grid_coords(&dims, b.index)).collect();
     let leaf_balls: Vec<_> = grids
@@ -68,7 +74,7 @@ pub(super) fn levels<B: Backend>(
         .zip(&balls)
         .map(|(g, b)| leaf_fball(g, b.r2 as i64))
         .collect();
-    let leaves: Vec<Sphere> = grids
+    let mut leaves: Vec<Sphere> = grids
         .into_iter()
         .zip(&balls)
         .map(|(g, b)| leaf_sphere(g, b.r2 as i64, d))
@@ -126,15 +132,6 @@ pub(super) fn levels<B: Backend>(
         );
     }
     drop(set);
-    let (mut balls, mut leaves, mut leaf_balls) = (balls, leaves, leaf_balls);
-    if keep_leaves {
-        if let Some(last) = snaps.last_mut() {
-            let kept = merge_copies(&mut last.units, &balls, rdma);
-            balls = kept.iter().map(|&u| balls[u]).collect();
-            leaves = kept.iter().map(|&u| leaves[u].clone()).collect();
-            leaf_balls = kept.iter().map(|&u| leaf_balls[u]).collect();
-        }
-    }
     st.fitting += t.elapsed();
     let mut levels: Vec<Work> = Vec::new();
     if keep_leaves {
@@ -265,56 +262,6 @@ fn nest(levels: &mut [Work]) {
     }
 }
 
-/// The copies of a cut leaf set (ids from `rdma` on, [`cut_big_sets`]) that ended under the
-/// same finest sphere as the set's original or another of its copies, merged into the first
-/// of them (the same ball under the same chain: a leaf of one finest sphere stands for all of
-/// them): `units` (each finest sphere's leaves) renumbered; returns the kept leaves' old ids, in
-/// order. A ball-like object, whose central set is cut but whose orthants stay together, keeps
-/// its leaves as they were.
-fn merge_copies(units: &mut [Vec<u32>], balls: &[Ball], rdma: usize) -> Vec<usize> {
-    if balls.len() == rdma {
-        return (0..rdma).collect();
-    }
-    // Each copy's original: the ball it copies (copies follow their originals).
-    let mut origin: Vec<u32> = (0..balls.len() as u32).collect();
-    let copied: std::collections::HashSet<Ball> = balls[rdma..].iter().copied().collect();
-    let first: std::collections::HashMap<Ball, u32> = balls[..rdma]
-        .iter()
-        .enumerate()
-        .filter(|(_, b)| copied.contains(b))
-        .map(|(i, &b)| (b, i as u32))
-        .collect();
-    for (u, b) in balls.iter().enumerate().skip(rdma) {
-        origin[u] = first[b];
-    }
-    let mut drop = vec![false; balls.len()];
-    for us in units.iter_mut() {
-        us.sort_unstable();
-        let mut seen: Vec<u32> = Vec::new();
-        us.retain(|&u| {
-            let o = origin[u as usize];
-            if seen.contains(&o) {
-                drop[u as usize] = true;
-                false
-            } else {
-                seen.push(o);
-                true
-            }
-        });
-    }
-    let kept: Vec<usize> = (0..balls.len()).filter(|&u| !drop[u]).collect();
-    let mut new_id = vec![u32::MAX; balls.len()];
-    for (i, &u) in kept.iter().enumerate() {
-        new_id[u] = i as u32;
-    }
-    for us in units.iter_mut() {
-        for u in us.iter_mut() {
-            *u = new_id[*u as usize];
-        }
-    }
-    kept
-}
-
 /// A leaf set holding at least this share of the object's voxels is cut in orthants
 /// ([`cut_big_sets`]). Only box-like objects have such sets: a rounded cube's central ball
 /// labels a fifth of it, cubesphere-128's two largest sets 22 % and 13 %; bunny-128's largest
@@ -324,53 +271,84 @@ fn merge_copies(units: &mut [Vec<u32>], balls: &[Ball], rdma: usize) -> Vec<usiz
 /// 512 spheres on 34 shapes (Al.100, the 64³ and 128³ gallery) and 30–45 % more leaves.
 const BIG_SET: f64 = 0.05;
 
-/// The leaf sets holding at least [`BIG_SET`] of the object, cut in the orthants about their
-/// leaf ball's centre (a voxel on a centre plane goes to the lower side), each orthant a leaf
-/// set of its own with a copy of the ball (so the leaves still reconstruct the object
-/// exactly, G3). Why: every ancestor of a leaf holds the leaf's whole set (G2p), so one big set
-/// ties a whole chain of coarse spheres to it: a box's central ball forces a sphere about the
-/// box's centre at 8 spheres, where its octants want eight spheres that share the centre.
+/// Leaf sets of fewer voxels are never cut (on a small object every set would be).
+const BIG_SET_MIN: u64 = 64;
+
+/// The leaf sets holding at least [`BIG_SET`] of the object (and [`BIG_SET_MIN`] voxels), cut
+/// in the orthants about their leaf ball's centre (a voxel on a centre plane goes to the lower
+/// side), each orthant a leaf set of its own with a copy of the ball (so the leaves still
+/// reconstruct the object exactly, G3): the lowest orthant that holds voxels keeps the set's
+/// id, the others take new ones in order (row order: the same ids on every run). Why: every
+/// ancestor of a leaf holds the leaf's whole set (G2p), so one big set ties a whole chain of
+/// coarse spheres to it: a box's central ball forces a sphere about the box's centre at 8
+/// spheres, where its octants want eight spheres that share the centre. Copies that end under
+/// one parent are merged again ([`super::budget::merge_twins`]). Nothing is cut when a budget
+/// `k` could then no longer keep the exact leaves (at least as many as the balls, fewer than
+/// the balls and the most copies).
 fn cut_big_sets(
     obj: &Objects,
     dims: &[usize],
     mut set: Vec<u32>,
     mut balls: Vec<Ball>,
+    budget: Option<usize>,
 ) -> (Vec<u32>, Vec<Ball>) {
     let mut count = vec![0u64; balls.len()];
     for &l in &set {
         count[l as usize] += 1;
     }
-    let at_least = (set.len() as f64 * BIG_SET).max(2.0);
-    let big: Vec<usize> = (0..balls.len())
-        .filter(|&l| count[l] as f64 >= at_least)
-        .collect();
-    if big.is_empty() {
+    let at_least = ((set.len() as f64 * BIG_SET).ceil() as u64).max(BIG_SET_MIN);
+    let big: Vec<usize> = (0..balls.len()).filter(|&l| count[l] >= at_least).collect();
+    let orthants = 1usize << dims.len();
+    let most = balls.len() + big.len() * (orthants - 1);
+    if big.is_empty() || budget.is_some_and(|k| k >= balls.len() && k < most) {
         return (set, balls);
     }
-    // Each big set's orthant ids: the set's own for the lowest orthant, new ones for the rest
-    // in order of first voxel (row order: the same ids on every run).
-    let centre: Vec<(usize, Vec<u32>)> = big
+    // Each big set's position in `big`, and each voxel's orthant about that set's centre.
+    let mut slot = vec![u32::MAX; balls.len()];
+    for (k, &l) in big.iter().enumerate() {
+        slot[l] = k as u32;
+    }
+    let centres: Vec<Vec<u32>> = big
         .iter()
-        .map(|&l| (l, grid_coords(dims, balls[l].index)))
+        .map(|&l| grid_coords(dims, balls[l].index))
         .collect();
-    let mut ids: Vec<[u32; 8]> = vec![[u32::MAX; 8]; big.len()];
+    let mut orthant: Vec<u8> = vec![0; set.len()];
+    let mut held = vec![[0u64; 8]; big.len()];
     for r in 0..obj.rows() {
         let (y, z) = obj.row_yz(r);
         for i in obj.row(r) {
-            let Some(k) = centre.iter().position(|c| c.0 == set[i] as usize) else {
+            let k = slot[set[i] as usize];
+            if k == u32::MAX {
                 continue;
-            };
-            let (l, g) = (&centre[k].0, &centre[k].1);
+            }
+            let g = &centres[k as usize];
             let v = [obj.xs[i] as i64, y, z];
             let o = (0..g.len()).fold(0, |o, a| o | ((v[a] > g[a] as i64) as usize) << a);
-            if o == 0 {
+            orthant[i] = o as u8;
+            held[k as usize][o] += 1;
+        }
+    }
+    // The ids: the set's own for its lowest orthant that holds voxels, new ones for the rest.
+    let mut ids = vec![[u32::MAX; 8]; big.len()];
+    for (k, &l) in big.iter().enumerate() {
+        let mut own = true;
+        for o in 0..orthants {
+            if held[k][o] == 0 {
                 continue;
             }
-            if ids[k][o] == u32::MAX {
-                ids[k][o] = balls.len() as u32;
-                balls.push(balls[*l]);
-            }
-            set[i] = ids[k][o];
+            ids[k][o] = if own {
+                l as u32
+            } else {
+                balls.push(balls[l]);
+                (balls.len() - 1) as u32
+            };
+            own = false;
+        }
+    }
+    for (i, l) in set.iter_mut().enumerate() {
+        let k = slot[*l as usize];
+        if k != u32::MAX {
+            *l = ids[k as usize][orthant[i] as usize];
         }
     }
     (set, balls)
@@ -378,20 +356,22 @@ fn cut_big_sets(
 
 #[cfg(test)]
 mod tests {
-    use super::{cut_big_sets, merge_copies, Ball, BIG_SET};
+    use super::{cut_big_sets, Ball, BIG_SET, BIG_SET_MIN};
     use crate::tree::objects::Objects;
     use crate::volume::Grid;
     use rand::{Rng, SeedableRng};
 
     /// Random objects labelled with random sets (a few big, the rest small): the big sets'
-    /// voxels go to one id per orthant of their ball's centre (the lowest keeps the set's own
-    /// id), each new id's ball a copy of the set's; every other voxel keeps its set.
+    /// voxels go to one id per orthant of their ball's centre (the lowest orthant that holds
+    /// voxels keeps the set's id), each new id's ball a copy of the set's; every other voxel
+    /// keeps its set; a budget that the copies could push past the leaves cuts nothing.
     #[test]
     fn big_sets_are_cut_in_the_orthants_of_their_centre() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
-        for case in 0..60 {
+        let mut cut_some = 0;
+        for case in 0..80 {
             let d = rng.gen_range(1..=3);
-            let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..14)).collect();
+            let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..22)).collect();
             let p = rng.gen_range(0.3..1.0);
             let cells: usize = dims.iter().product();
             let data = (0..cells).map(|_| rng.gen_bool(p) as u8).collect();
@@ -406,26 +386,51 @@ mod tests {
             let set: Vec<u32> = (0..n)
                 .map(|_| ((rng.gen_range(0.0f64..1.0).powf(skew + 1.0)) * sets as f64) as u32)
                 .collect();
-            let cells = grid.len() as u32;
             let balls: Vec<Ball> = (0..sets)
                 .map(|_| Ball {
-                    index: rng.gen_range(0..cells),
+                    index: rng.gen_range(0..cells as u32),
                     r2: rng.gen_range(1..50),
                 })
                 .collect();
-            let (cut, out) = cut_big_sets(&obj, &dims, set.clone(), balls.clone());
+            let mut count = vec![0u64; balls.len()];
+            for &l in &set {
+                count[l as usize] += 1;
+            }
+            let at_least = ((n as f64 * BIG_SET).ceil() as u64).max(BIG_SET_MIN);
+            let big = |l: u32| count[l as usize] >= at_least;
+            let nbig = (0..sets).filter(|&l| big(l)).count();
+            let most = balls.len() + nbig * ((1 << d) - 1);
+            // A budget between the balls and the most leaves the copies could make: no cut.
+            if nbig > 0 {
+                let k = rng.gen_range(balls.len()..most);
+                let (same, out) = cut_big_sets(&obj, &dims, set.clone(), balls.clone(), Some(k));
+                assert!(
+                    same == set && out == balls,
+                    "case {case}: cut under budget {k}"
+                );
+            }
+            let budget = [None, Some(most), Some(balls.len() - 1)][rng.gen_range(0..3)];
+            let (cut, out) = cut_big_sets(&obj, &dims, set.clone(), balls.clone(), budget);
             assert_eq!(
                 out[..balls.len()],
                 balls[..],
                 "case {case}: the balls before stay"
             );
-            let mut count = vec![0usize; balls.len()];
-            for &l in &set {
-                count[l as usize] += 1;
-            }
-            let big = |l: u32| count[l as usize] as f64 >= (n as f64 * BIG_SET).max(2.0);
+            cut_some += (out.len() > balls.len()) as usize;
             let idx = obj.linear_indices();
-            // Each new id: its set and orthant, one of each.
+            let orthant = |i: usize, l: u32| {
+                let v = grid.coords(idx[i] as usize);
+                let g = grid.coords(balls[l as usize].index as usize);
+                (0..d).filter(|&a| v[a] > g[a]).fold(0, |o, a| o | 1 << a)
+            };
+            // The lowest orthant holding voxels of each big set.
+            let mut lowest = vec![usize::MAX; balls.len()];
+            for i in 0..n {
+                if big(set[i]) {
+                    let l = set[i] as usize;
+                    lowest[l] = lowest[l].min(orthant(i, set[i]));
+                }
+            }
             let mut seen: std::collections::HashMap<u32, (u32, usize)> = Default::default();
             for i in 0..n {
                 let (l, k) = (set[i], cut[i]);
@@ -433,10 +438,8 @@ mod tests {
                     assert_eq!(k, l, "case {case}: a small set is left whole");
                     continue;
                 }
-                let v = grid.coords(idx[i] as usize);
-                let g = grid.coords(balls[l as usize].index as usize);
-                let o = (0..d).filter(|&a| v[a] > g[a]).fold(0, |o, a| o | 1 << a);
-                if o == 0 {
+                let o = orthant(i, l);
+                if o == lowest[l as usize] {
                     assert_eq!(k, l, "case {case}: the lowest orthant keeps the set's id");
                 } else {
                     assert!(k as usize >= balls.len(), "case {case}: a new id");
@@ -459,65 +462,6 @@ mod tests {
                 "case {case}: one id per set and orthant"
             );
         }
-    }
-
-    /// Random leaves and copies shared out among finest spheres: a copy under a sphere that
-    /// already has its ball (the original or an earlier copy) is merged, every other leaf
-    /// stays, and the renumbered lists name the same balls as before, each once per sphere.
-    #[test]
-    fn copies_under_one_sphere_are_merged() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        for case in 0..200 {
-            let rdma = rng.gen_range(1..30usize);
-            let mut balls: Vec<Ball> = (0..rdma)
-                .map(|i| Ball {
-                    index: i as u32,
-                    r2: rng.gen_range(1..9),
-                })
-                .collect();
-            for _ in 0..rng.gen_range(0..12) {
-                let o = rng.gen_range(0..rdma);
-                balls.push(balls[o]);
-            }
-            let spheres = rng.gen_range(1..6);
-            let mut units: Vec<Vec<u32>> = vec![Vec::new(); spheres];
-            for u in 0..balls.len() {
-                units[rng.gen_range(0..spheres)].push(u as u32);
-            }
-            let before = units.clone();
-            let kept = merge_copies(&mut units, &balls, rdma);
-            assert!(
-                kept.windows(2).all(|w| w[0] < w[1]),
-                "case {case}: in order"
-            );
-            assert!(
-                (0..rdma).all(|u| kept.contains(&u)),
-                "case {case}: originals stay"
-            );
-            let mut seen = 0;
-            for (t, (us, was)) in units.iter().zip(&before).enumerate() {
-                let now: Vec<Ball> = us.iter().map(|&u| balls[kept[u as usize]]).collect();
-                let mut want: Vec<Ball> = was.iter().map(|&u| balls[u as usize]).collect();
-                want.sort_unstable();
-                want.dedup();
-                let mut got = now.clone();
-                got.sort_unstable();
-                assert_eq!(
-                    got, want,
-                    "case {case}, sphere {t}: the same balls, once each"
-                );
-                assert_eq!(
-                    got.len(),
-                    now.len(),
-                    "case {case}, sphere {t}: no ball twice"
-                );
-                seen += us.len();
-            }
-            assert_eq!(
-                seen,
-                kept.len(),
-                "case {case}: every kept leaf under one sphere"
-            );
-        }
+        assert!(cut_some > 10, "only {cut_some} cases cut a set");
     }
 }
