@@ -272,7 +272,7 @@ fn nest(levels: &mut [Work]) {
 const BIG_SET: f64 = 0.05;
 
 /// Leaf sets of fewer voxels are never cut (on a small object every set would be).
-const BIG_SET_MIN: u64 = 64;
+const BIG_SET_MIN: u64 = 1024;
 
 /// The leaf sets holding at least [`BIG_SET`] of the object (and [`BIG_SET_MIN`] voxels), cut
 /// in the orthants about their leaf ball's centre (a voxel on a centre plane goes to the lower
@@ -371,7 +371,8 @@ mod tests {
         let mut cut_some = 0;
         for case in 0..80 {
             let d = rng.gen_range(1..=3);
-            let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..22)).collect();
+            let side = [0, 4096, 400, 64][d];
+            let dims: Vec<usize> = (0..d).map(|_| rng.gen_range(1..side)).collect();
             let p = rng.gen_range(0.3..1.0);
             let cells: usize = dims.iter().product();
             let data = (0..cells).map(|_| rng.gen_bool(p) as u8).collect();
