@@ -494,7 +494,7 @@ pub fn build_with<B: Backend>(
         let twins = budget::merge_twins(&mut out_levels);
         if twins > 0 {
             rep.note(format!(
-                "{twins} spheres left out: each the same sphere as another under the same parent"
+                "{twins} spheres merged into a twin (the same sphere under the same parent)"
             ))?;
         }
     }
