@@ -185,7 +185,7 @@ pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) -> Vec<Str
     said
 }
 
-/// Merges the spheres of a level that are the same sphere (centre, radius, discrete ball) under
+/// Merges the spheres of a tight tree's level that are the same sphere (centre, radius, discrete ball) under
 /// the same parent, coarsest level first, their children linked to the one kept: a leaf set cut
 /// in orthants (`cut_big_sets`) whose copies end under one parent, or a level's two sets that
 /// are single copies of one ball. The union of a level stays the same (its excess too), and a
@@ -208,15 +208,16 @@ pub(super) fn merge_twins(levels: &mut [Level]) -> usize {
                 s.r2,
                 s.parent,
             );
-            // (Spheres with DAG parents are never merged: their lists could differ.)
+            // (Tight trees only: no DAG parents, whose lists could differ.)
+            debug_assert!(s.dag_parents.is_none());
             let id = match first.get(&key) {
-                Some(&k) if s.dag_parents.is_none() => {
+                Some(&k) => {
                     merged += 1;
                     k
                 }
-                _ => {
+                None => {
                     let k = kept.len() as u32;
-                    first.entry(key).or_insert(k);
+                    first.insert(key, k);
                     kept.push(s);
                     k
                 }

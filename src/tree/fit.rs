@@ -430,27 +430,27 @@ pub(super) fn max_dist2(pts: &Pts, c: [i64; 3]) -> i64 {
     pts.max_d2(c).max(0)
 }
 
-/// The pattern search's diagonal moves: the corner directions `{−1, 1}^d` (none in 1-D).
-/// Measured on 34 shapes (Al.100, the 64³ and 128³ gallery) against the edge diagonals too
-/// (two non-zero components): tighter at 64 and 512 spheres (×0.988, ×0.945) for 0.92× the
-/// CPU time.
-fn diagonals(d: usize) -> Vec<[i64; 3]> {
-    if d < 2 {
-        return Vec::new();
+/// The pattern search's diagonal moves: the corner directions `{−1, 1}^d` (none in 1-D), x
+/// varying fastest. Measured on 34 shapes (Al.100, the 64³ and 128³ gallery) against the edge
+/// diagonals too (two non-zero components): tighter at 64 and 512 spheres (×0.988, ×0.945) for
+/// 0.92× the CPU time.
+fn diagonals(d: usize) -> &'static [[i64; 3]] {
+    const PLANE: [[i64; 3]; 4] = [[-1, -1, 0], [1, -1, 0], [-1, 1, 0], [1, 1, 0]];
+    const SPACE: [[i64; 3]; 8] = [
+        [-1, -1, -1],
+        [1, -1, -1],
+        [-1, 1, -1],
+        [1, 1, -1],
+        [-1, -1, 1],
+        [1, -1, 1],
+        [-1, 1, 1],
+        [1, 1, 1],
+    ];
+    match d {
+        2 => &PLANE,
+        3 => &SPACE,
+        _ => &[],
     }
-    (0..1usize << d)
-        .map(|m| {
-            std::array::from_fn(|a| {
-                if a >= d {
-                    0
-                } else if m >> a & 1 == 1 {
-                    1
-                } else {
-                    -1
-                }
-            })
-        })
-        .collect()
 }
 
 /// The scored counts of the candidate balls of one level: the ways of cutting a set and
@@ -604,26 +604,26 @@ pub(super) fn fit_parent(
         // Measured on Al.100, bunny and dragon at 8–512 spheres: 48 steps cut the coarse levels'
         // excess 5–20 % against 24; more do not help.
         let budget = if kids.len() > 8 { 48 } else { 24 };
-        let diagonals = diagonals(d);
+        // Scores centre `c` and takes it when it beats `best`. The search steps back onto
+        // centres it has scored: score each once.
+        let mut try_at = |c: [i64; 3], best: &mut (u64, FBall), evals: &mut usize| {
+            let e = match seen.iter().find(|s| s.1.c == c) {
+                Some(&s) => s,
+                None => {
+                    let e = eval(c, best.0);
+                    seen.push(e);
+                    e
+                }
+            };
+            *evals += 1;
+            let better = (e.0, e.1.r2) < (best.0, best.1.r2);
+            if better {
+                *best = e;
+            }
+            better
+        };
         while step >= 1 && evals < budget {
             let mut moved = false;
-            // The search steps back onto centres it has scored: score each once.
-            let mut try_at = |c: [i64; 3], best: &mut (u64, FBall), evals: &mut usize| {
-                let e = match seen.iter().find(|s| s.1.c == c) {
-                    Some(&s) => s,
-                    None => {
-                        let e = eval(c, best.0);
-                        seen.push(e);
-                        e
-                    }
-                };
-                *evals += 1;
-                let better = (e.0, e.1.r2) < (best.0, best.1.r2);
-                if better {
-                    *best = e;
-                }
-                better
-            };
             for a in 0..d {
                 for sgn in [-1i64, 1] {
                     let mut c = best.1.c;
@@ -636,7 +636,7 @@ pub(super) fn fit_parent(
             // where every axis step moves the farthest voxel away), so the corner directions
             // are tried, the first that improves taken, before the step halves.
             if !moved && step >= DIAGONAL_STEP {
-                for v in &diagonals {
+                for v in diagonals(d) {
                     let c: [i64; 3] = std::array::from_fn(|a| best.1.c[a] + v[a] * step);
                     if try_at(c, &mut best, &mut evals) {
                         moved = true;

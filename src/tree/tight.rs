@@ -278,7 +278,8 @@ const BIG_SET_MIN: u64 = 1024;
 /// in the orthants about their leaf ball's centre (a voxel on a centre plane goes to the lower
 /// side), each orthant a leaf set of its own with a copy of the ball (so the leaves still
 /// reconstruct the object exactly, G3): the lowest orthant that holds voxels keeps the set's
-/// id, the others take new ones in order (row order: the same ids on every run). Why: every
+/// id, the others take new ones, set by set and orthant by orthant (the same ids on every
+/// run). Why: every
 /// ancestor of a leaf holds the leaf's whole set (G2p), so one big set ties a whole chain of
 /// coarse spheres to it: a box's central ball forces a sphere about the box's centre at 8
 /// spheres, where its octants want eight spheres that share the centre. Copies that end under
