@@ -150,9 +150,10 @@ fn link_past(children: &mut [Sphere], gone: &[Sphere]) {
     }
 }
 
-/// Leaves out of `levels` (root first) every fitted level that holds some excess and at least
-/// as much as a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one
-/// sphere than as eight): at no budget is it the better choice. Its children link to its parents, so each
+/// Leaves out of `levels` (root first) every fitted level that holds at least as much excess as
+/// a coarser level (a compact shape, a ball or a dense tangle, can be tighter as one sphere than
+/// as eight; under a level of no excess, a finer one only adds spheres): at no budget is it the
+/// better choice. Its children link to its parents, so each
 /// voxel's chain keeps a sphere at every remaining level that holds it (G2p), and nested
 /// spheres stay nested (G2). The root and the exact leaves (`exact`) always stay. Returns, for
 /// each level left out, a line that says so.
@@ -163,7 +164,7 @@ pub(super) fn drop_dominated(levels: &mut Vec<Level>, exact: &[bool]) -> Vec<Str
     while i < levels.len() {
         // The kept levels' excess only falls, so the last kept one is the least so far.
         let e = levels[i].extra_voxels;
-        if !exact[i] && e > 0 && e >= levels[i - 1].extra_voxels {
+        if !exact[i] && e >= levels[i - 1].extra_voxels {
             let gone = levels.remove(i);
             let above = &levels[i - 1];
             said.push(format!(

@@ -270,7 +270,7 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
     let path_uncovered = path_uncovered(tree, grid);
     let fitted = levels.len() - (!budget) as usize;
     let loose_levels = (1..fitted)
-        .filter(|&i| levels[i].extra > 0 && levels[..i].iter().any(|c| c.extra <= levels[i].extra))
+        .filter(|&i| levels[..i].iter().any(|c| c.extra <= levels[i].extra))
         .collect();
     Report {
         levels,

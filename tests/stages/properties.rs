@@ -300,8 +300,9 @@ fn continue_checks_tight(tree: &SphereTree, at: &str) {
 /// reports a level that is (here: a copy of the root, grown by a voxel, put under it).
 #[test]
 fn levels_no_tighter_than_a_coarser_one_are_left_out() {
-    let g = hdma::shapes::parse_shape("ball:40").unwrap();
-    for nested in [false, true] {
+    // (ball:20's root holds no excess at all: every finer fitted level is no tighter.)
+    for (shape, nested) in [("ball:40", false), ("ball:40", true), ("ball:20", false)] {
+        let g = hdma::shapes::parse_shape(shape).unwrap();
         let opts = BuildOptions {
             algorithm: Algorithm::Tight,
             nested,
@@ -311,14 +312,24 @@ fn levels_no_tighter_than_a_coarser_one_are_left_out() {
         let extra: Vec<u64> = tree.levels.iter().map(|l| l.extra_voxels).collect();
         assert!(
             extra.windows(2).all(|w| w[0] >= w[1]),
-            "nested {nested}: {extra:?}"
+            "{shape} nested {nested}: {extra:?}"
         );
         if !nested {
             // (A nested root must hold its children's spheres: it is looser than they are.)
-            assert_eq!(tree.levels.len(), 2, "the root, then the leaves: {extra:?}");
+            assert_eq!(
+                tree.levels.len(),
+                2,
+                "{shape}: the root, then the leaves: {extra:?}"
+            );
         }
         let rep = verify(&tree, &g);
         assert!(rep.ok() && rep.loose_levels.is_empty(), "{rep:?}");
+        // A copy of the root under it, no tighter even where the root holds no excess.
+        let mut copy = tree.levels[0].clone();
+        copy.spheres[0].parent = Some(0);
+        let mut twice = tree.clone();
+        twice.levels.insert(1, copy);
+        assert_eq!(verify(&twice, &g).loose_levels, vec![1], "{shape}");
         // A looser level under the root: reported, and no guarantee broken.
         let mut grown = tree.levels[0].clone();
         grown.spheres[0].radius += 1.0;
