@@ -32,9 +32,9 @@ pub struct TreeArgs {
     #[arg(long, value_name = "K")]
     pub max_spheres: Option<usize>,
     /// Tight tree: spheres per level grow by this factor (1, B, B², …; a level no tighter
-    /// than a coarser one is left out).
-    #[arg(long, default_value_t = 8, value_name = "B")]
-    pub branch: usize,
+    /// than a coarser one is left out) [default: 8].
+    #[arg(long, value_name = "B")]
+    pub branch: Option<usize>,
 }
 
 impl TreeArgs {
@@ -47,11 +47,19 @@ impl TreeArgs {
                 self.factor
             ));
         }
-        if self.branch < 2 {
-            return bad(format!(
-                "--branch {}: a level needs at least 2 children per sphere",
-                self.branch
-            ));
+        if let Some(b) = self.branch {
+            if b < 2 {
+                return bad(format!(
+                    "--branch {b}: a level needs at least 2 children per sphere"
+                ));
+            }
+            if self.algorithm != Algorithm::Tight {
+                return bad(format!(
+                    "--branch {b} applies to the tight tree: the {} tree's levels follow the \
+                     pyramid (--factor)",
+                    format!("{:?}", self.algorithm).to_lowercase()
+                ));
+            }
         }
         if self.max_spheres == Some(0) {
             return bad("--max-spheres 0: a level needs at least one sphere".into());
@@ -70,7 +78,7 @@ impl TreeArgs {
             check_leaves: self.check_leaves,
             nested: self.nested,
             max_spheres: self.max_spheres,
-            branch: self.branch,
+            branch: self.branch.unwrap_or(BuildOptions::default().branch),
             ..Default::default()
         }
     }

@@ -173,7 +173,9 @@ pub struct WorldSphere {
     pub radius: f64,
 }
 
-/// The spheres of level `level` (root first) of `tree`, in world units.
+/// The spheres of level `level` (root first) of `tree`, in world units, each distinct sphere
+/// once, in order: a tree's level can list one ball more than once (the copies of a big leaf
+/// set's ball, one per orthant, under different parents), and a flat set needs it once.
 pub fn level_spheres(tree: &SphereTree, level: usize, world: &World) -> Result<Vec<WorldSphere>> {
     let l = tree.levels.get(level).ok_or_else(|| {
         Error::Invalid(format!(
@@ -181,8 +183,13 @@ pub fn level_spheres(tree: &SphereTree, level: usize, world: &World) -> Result<V
             tree.levels.len()
         ))
     })?;
+    let mut seen = std::collections::HashSet::new();
     Ok(l.spheres
         .iter()
+        .filter(|s| {
+            let bits: Vec<u64> = s.center.iter().map(|c| c.to_bits()).collect();
+            seen.insert((bits, s.radius.to_bits()))
+        })
         .map(|s| WorldSphere {
             center: world.point(&s.center),
             radius: world.length(s.radius),

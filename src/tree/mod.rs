@@ -488,10 +488,13 @@ pub fn build_with<B: Backend>(
     }
     drop(finest);
     if opts.algorithm == Algorithm::Tight {
+        // Twins first, so that a level of copies of one sphere counts as that sphere; then
+        // again, for the children linked past a level left out.
+        let mut twins = budget::merge_twins(&mut out_levels);
         for line in budget::drop_dominated(&mut out_levels, &exact) {
             rep.note(line)?;
         }
-        let twins = budget::merge_twins(&mut out_levels);
+        twins += budget::merge_twins(&mut out_levels);
         if twins > 0 {
             rep.note(format!(
                 "{twins} spheres merged into a twin (the same sphere under the same parent)"

@@ -38,7 +38,7 @@ pub(super) fn field_problems(
         ));
         return (p, soft);
     }
-    let budget = tree.max_spheres.is_some();
+    let claimed = finest_is_leaves(tree);
     let last = tree.levels.len().saturating_sub(1);
     for (li, level) in tree.levels.iter().enumerate() {
         let scale_ok = level.scale >= 1
@@ -75,7 +75,7 @@ pub(super) fn field_problems(
                 level.error_percent
             ));
         }
-        let leaves = li == last && level.scale == 1 && !budget;
+        let leaves = li == last && claimed;
         // The work of counting a level: one row per lattice row a sphere crosses. Real trees
         // stay below 4 rows per grid voxel (leaves of bunny-64, Al.100, Torus_Knot-64);
         // radii inflated to the bound would make it quadratic in the grid.

@@ -58,7 +58,7 @@ pub struct Report {
     /// Structural problems (bad parent indices, dimension mismatch, ...).
     pub problems: Vec<String>,
     /// G3: the leaf level's discrete balls reconstruct the input exactly (None: not required,
-    /// a tree cut to a sphere budget has no exact leaves).
+    /// a tree cut to a sphere budget whose finest level is not the leaves: [`finest_is_leaves`]).
     pub leaves_exact: Option<bool>,
     /// G1: every level covers every object voxel.
     pub g1: bool,
@@ -68,8 +68,8 @@ pub struct Report {
     pub path_uncovered: u64,
     /// G2p is required (tight and extended trees).
     pub g2p_required: bool,
-    /// Levels (root first, exact leaves aside) whose spheres hold some extra lattice points and
-    /// at least as many as a coarser level's, as counted here: a tight tree from `hdma build`
+    /// Levels (root first, exact leaves aside) whose spheres hold at least as many extra lattice
+    /// points as a coarser level's, as counted here: a tight tree from `hdma build`
     /// has none (such a level is left out, being the better choice at no budget). Informational,
     /// not part of [`ok`](Self::ok): a mesh bound may grow radii after the build.
     pub loose_levels: Vec<usize>,
@@ -110,7 +110,24 @@ pub fn read_tree(path: &Path) -> Result<SphereTree> {
 pub fn parse_tree(path: &Path, bytes: &[u8]) -> Result<SphereTree> {
     let tree: SphereTree = serde_json::from_slice(bytes).map_err(|e| Error::Tree {
         path: path.into(),
-        msg: format!("not a sphere-tree file: {e}"),
+        msg: match serde_json::from_slice::<serde_json::Value>(bytes) {
+            // (serde reads a struct from an array too, and says only that a field is off.)
+            Ok(serde_json::Value::Array(a)) => {
+                let flat = a
+                    .iter()
+                    .all(|s| s.get("origin").is_some() && s.get("radius").is_some());
+                if flat && !a.is_empty() {
+                    format!(
+                        "not a sphere-tree file: a flat export (one level, {} spheres, `--format \
+                         flat`); verify reads the tree JSON of `hdma build -o` (`--format json`)",
+                        a.len()
+                    )
+                } else {
+                    "not a sphere-tree file: a JSON array, not an hdma sphere-tree object".into()
+                }
+            }
+            _ => format!("not a sphere-tree file: {e}"),
+        },
     })?;
     if tree.format != "hdma-sphere-tree" {
         return Err(Error::Tree {
@@ -140,6 +157,24 @@ pub struct VerifyOptions {
     /// How far, in voxels, a leaf's radius may exceed its `r2`'s ([`MESH_LEAF_GROWTH`] for a
     /// tree of a bounded mesh; 0: it must match exactly). Never less.
     pub leaf_growth: f64,
+}
+
+/// Whether the finest level of `tree` stands for the exact leaves (G3 and the leaf fields are
+/// checked on it): without a budget always (at scale 1); with one (`--max-spheres`, which keeps
+/// the leaves when they fit), when every sphere of it is a lattice ball, its grid point its
+/// centre and r2 ≥ 1 (a budget's fitted spheres have r2 0, a paper tree's coarse spheres their
+/// own grid), so that such a file cannot skip the leaf checks by naming a budget.
+pub fn finest_is_leaves(tree: &SphereTree) -> bool {
+    let Some(l) = tree.levels.last() else {
+        return false;
+    };
+    let lattice = |s: &crate::tree::Sphere| {
+        s.r2 >= 1
+            && s.grid.len() == s.center.len()
+            && s.grid.iter().zip(&s.center).all(|(&g, &c)| g as f64 == c)
+    };
+    l.scale == 1
+        && (tree.max_spheres.is_none() || (!l.spheres.is_empty() && l.spheres.iter().all(lattice)))
 }
 
 /// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.
@@ -173,8 +208,8 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
     let extended = tree.algorithm == Algorithm::Extended || tree.nested;
     // G3: the leaves, as discrete open balls, reconstruct the input exactly.
     let leaves = tree.levels.last().expect("nonempty");
-    let budget = tree.max_spheres.is_some();
-    let mut leaves_exact = leaves.scale == 1 && !budget;
+    let claimed = finest_is_leaves(tree);
+    let mut leaves_exact = claimed;
     if leaves_exact {
         let mut balls = Vec::with_capacity(leaves.spheres.len());
         for s in &leaves.spheres {
@@ -268,14 +303,14 @@ pub fn verify_with(tree: &SphereTree, grid: &Grid, opts: &VerifyOptions) -> Repo
     let g1 = levels.iter().all(|l| l.uncovered == 0);
     let g2 = extended.then(|| levels.iter().all(|l| l.not_nested == 0));
     let path_uncovered = path_uncovered(tree, grid);
-    let fitted = levels.len() - (!budget) as usize;
+    let fitted = levels.len() - claimed as usize;
     let loose_levels = (1..fitted)
         .filter(|&i| levels[..i].iter().any(|c| c.extra <= levels[i].extra))
         .collect();
     Report {
         levels,
         problems,
-        leaves_exact: (!budget).then_some(leaves_exact),
+        leaves_exact: claimed.then_some(leaves_exact),
         g1,
         g2,
         path_uncovered,

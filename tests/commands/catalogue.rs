@@ -371,6 +371,13 @@ fn trust_entries(obj: &[u8]) -> Vec<Case> {
             "invalid argument: --branch 0: a level needs at least 2 children per sphere",
         ),
         bad_file(
+            "build --branch with a paper tree (its levels follow the pyramid)",
+            "f.vol",
+            vol(4, 4, 4, 2, obj),
+            &["--branch", "4", "--algorithm", "extended"],
+            "invalid argument: --branch 4 applies to the tight tree: the extended tree's levels follow the pyramid (--factor)",
+        ),
+        bad_file(
             "build --max-spheres 0 before the read",
             "f.vol",
             vol(4, 4, 4, 2, obj),

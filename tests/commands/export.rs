@@ -346,6 +346,15 @@ fn flat_urdf_obj_follow_the_chosen_level() {
     let s0 = &tree.levels[n - 2].spheres[0];
     assert_eq!(spheres[0].radius, 0.5 * s0.radius);
     assert_eq!(spheres[0].center[0], 1.0 + 0.5 * s0.center[0]);
+    // A ball listed twice in a level (copies under different parents) is exported once, and
+    // the order stays.
+    let mut twice = tree.clone();
+    let copy = twice.levels[n - 2].spheres[0].clone();
+    twice.levels[n - 2].spheres.insert(2.min(k), copy);
+    assert_eq!(
+        export::level_spheres(&twice, n - 2, &world).unwrap(),
+        spheres
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("t.flat.json");
@@ -597,4 +606,53 @@ fn plot_svg_and_world_fields() {
         "--force",
     ]);
     assert!(!o.status.success());
+}
+
+/// The leaves of balls:48 list a few leaf balls more than once (the copies of a big leaf set's
+/// ball, one per orthant, end under different parents): the flat and URDF exports of that
+/// level hold each sphere once.
+#[test]
+fn flat_exports_hold_each_sphere_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = dir.path().join("tree.json");
+    let o = hdma(&[
+        "build",
+        "--backend",
+        "cpu",
+        "--shape",
+        "balls:48",
+        "--out",
+        base.to_str().unwrap(),
+        "--format",
+        "json",
+        "--format",
+        "flat",
+        "--format",
+        "urdf",
+        "--voxel-size",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let tree = hdma::verify::read_tree(&base).unwrap();
+    let leaves = &tree.levels.last().unwrap().spheres;
+    let key = |c: &[f64], r: f64| {
+        (
+            c.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            r.to_bits(),
+        )
+    };
+    let distinct: std::collections::HashSet<_> =
+        leaves.iter().map(|s| key(&s.center, s.radius)).collect();
+    assert!(distinct.len() < leaves.len(), "no copies left to test with");
+    let fl = flat::read_flat(&dir.path().join("tree.flat.json")).unwrap();
+    assert_eq!(fl.len(), distinct.len());
+    let again: std::collections::HashSet<_> = fl.iter().map(|s| key(&s.origin, s.radius)).collect();
+    assert_eq!(again.len(), fl.len());
+    let u = std::fs::read_to_string(dir.path().join("tree.urdf")).unwrap();
+    assert_eq!(urdf::read_urdf_spheres(&u).len(), fl.len());
+    // verify, given the flat file instead of the tree, says which file it was given.
+    let flat_path = dir.path().join("tree.flat.json");
+    let o = hdma(&["verify", flat_path.to_str().unwrap(), "--shape", "balls:48"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("a flat export"), "{e}");
 }

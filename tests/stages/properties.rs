@@ -190,7 +190,9 @@ fn guarantees_hold_on_every_level() {
             match opts.max_spheres {
                 None => assert_eq!(rep.leaves_exact, Some(true), "{at}: G3 fails: {rep:?}"),
                 Some(k) => {
-                    assert_eq!(rep.leaves_exact, None, "{at}");
+                    // The leaves when they fit the budget (then checked as leaves), else a cut.
+                    let kept = hdma::verify::finest_is_leaves(&tree);
+                    assert_eq!(rep.leaves_exact, kept.then_some(true), "{at}: {rep:?}");
                     assert!(
                         tree.levels.iter().all(|l| l.spheres.len() <= k),
                         "{at}: over budget"
@@ -714,5 +716,51 @@ fn every_voxel_is_inside_its_spheres_in_doubles() {
                 panic!("seed {seed} {name} {opts:?}: {miss}");
             }
         }
+    }
+}
+
+/// A budget at or above the leaf count keeps the exact leaves: verify checks them (G3, and each
+/// leaf's radius against its r2) as it does without a budget, so naming a budget in the file
+/// does not skip the leaf checks; a budget's fitted level is not taken for leaves.
+#[test]
+fn leaves_kept_under_a_budget_are_checked_as_leaves() {
+    let g = hdma::shapes::parse_shape("box:30").unwrap();
+    for algorithm in [Algorithm::Tight, Algorithm::Extended] {
+        let opts = BuildOptions {
+            algorithm,
+            max_spheres: Some(100_000),
+            ..BuildOptions::default()
+        };
+        let tree = cpu_tree(&g, &opts).unwrap();
+        assert!(hdma::verify::finest_is_leaves(&tree), "{algorithm:?}");
+        let rep = verify(&tree, &g);
+        assert!(
+            rep.ok() && rep.leaves_exact == Some(true),
+            "{algorithm:?}: {rep:?}"
+        );
+        // The biggest leaf's r2 made smaller than its radius needs.
+        let mut bad = tree.clone();
+        let leaves = &mut bad.levels.last_mut().unwrap().spheres;
+        let big = (0..leaves.len()).max_by_key(|&i| leaves[i].r2).unwrap();
+        assert!(leaves[big].r2 > 1);
+        leaves[big].r2 = 1;
+        let rep = verify(&bad, &g);
+        assert!(
+            !rep.ok(),
+            "{algorithm:?}: a leaf's r2 tampered with passed: {rep:?}"
+        );
+        // A budget below the leaf count: the finest level is a cut, not leaves.
+        let opts = BuildOptions {
+            algorithm,
+            max_spheres: Some(64),
+            ..BuildOptions::default()
+        };
+        let cut = cpu_tree(&g, &opts).unwrap();
+        assert!(!hdma::verify::finest_is_leaves(&cut), "{algorithm:?}");
+        let rep = verify(&cut, &g);
+        assert!(
+            rep.ok() && rep.leaves_exact.is_none(),
+            "{algorithm:?}: {rep:?}"
+        );
     }
 }
