@@ -2,9 +2,9 @@
 //! object voxel in the leaf set of its power label, then the coarser levels top down by
 //! splitting those sets (see `divide.rs`), sized 1, B, B², … (or up to an exact budget), and
 //! shrunk where another chain of spheres holds a sphere's farthest voxels (see `shrink.rs`).
-use super::divide::divide;
+use super::divide::{divide, Snapshot, REGROUP};
 use super::fit::units;
-use super::lattice::{radius_of, Q};
+use super::lattice::{radius_of, union_counts, Q};
 use super::objects::Objects;
 use super::progress::{Phase, Reporter};
 use super::shrink::shrink;
@@ -100,37 +100,53 @@ pub(super) fn levels<B: Backend>(
     let levels_to_divide = sizes.len().max(1);
     let moves = !opts.nested;
     let budget = opts.max_spheres;
-    let mut snaps = divide(
-        objects,
-        &units,
-        &sizes,
-        moves,
-        budget,
-        &cancelled,
-        &mut |i, n| {
-            let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
-            // A cancellation shows through `cancelled` and the check below.
-            let _ = rep.say(
-                Phase::Note,
-                0,
-                n,
-                frac,
-                format!("divided: {n} sets ({} of {levels_to_divide} levels)", i + 1),
-            );
-        },
-    );
-    drop(units);
-    rep.check()?;
     let keep_leaves = opts.max_spheres.is_none_or(|k| k >= leaves.len());
-    if !opts.nested {
-        // (Nested spheres must hold their children's spheres, not only voxels.)
-        shrink(
-            objects,
-            &mut snaps,
-            &set,
-            keep_leaves.then_some(&leaf_balls[..]),
+    let fitted = |sizes: &[usize], after: &mut dyn FnMut(usize, usize)| {
+        let mut snaps = divide(objects, &units, sizes, moves, budget, &cancelled, after);
+        if !opts.nested {
+            // (Nested spheres must hold their children's spheres, not only voxels.)
+            shrink(
+                objects,
+                &mut snaps,
+                &set,
+                keep_leaves.then_some(&leaf_balls[..]),
+            );
+        }
+        snaps
+    };
+    let mut snaps = fitted(&sizes, &mut |i, n| {
+        let frac = 0.2 + 0.3 * (i + 1) as f64 / levels_to_divide as f64;
+        // A cancellation shows through `cancelled` and the check below.
+        let _ = rep.say(
+            Phase::Note,
+            0,
+            n,
+            frac,
+            format!("divided: {n} sets ({} of {levels_to_divide} levels)", i + 1),
         );
+    });
+    rep.check()?;
+    // A budget just above a level that is moved once more as unions of the level below it
+    // (`REGROUP`: 9 to 15 spheres after a level of 8) leaves that level few unions to move:
+    // balls:48 `--max-spheres 9` had its 8 spheres at 108.6 % and its 9 at 102.3 %, where a
+    // budget of 8 gets 92.2 %. The tree of the level below alone is made too, and kept when
+    // its finest level holds no more excess, so a budget there never does worse than it.
+    if let [.., p, t] = sizes[..] {
+        if moves && !keep_leaves && (2..=REGROUP).contains(&p) && t < 2 * p && budget == Some(t) {
+            let alt = fitted(&sizes[..sizes.len() - 1], &mut |_, _| {});
+            rep.check()?;
+            let excess = |s: &[Snapshot]| {
+                s.last().map_or(u64::MAX, |l| {
+                    let (lat, inobj) = union_counts(objects, &l.balls);
+                    lat - inobj
+                })
+            };
+            if excess(&alt) <= excess(&snaps) {
+                snaps = alt;
+            }
+        }
     }
+    drop(units);
     drop(set);
     st.fitting += t.elapsed();
     let mut levels: Vec<Work> = Vec::new();

@@ -764,3 +764,31 @@ fn leaves_kept_under_a_budget_are_checked_as_leaves() {
         );
     }
 }
+
+/// A budget just above the level of 8 (which is moved once more as unions of the level below
+/// it) never holds more excess than a budget of 8: balls:48 `--max-spheres 9` had 102.3 %
+/// where 8 spheres held 92.2 %.
+#[test]
+fn a_budget_just_above_eight_is_no_looser_than_eight() {
+    for shape in ["balls:48", "torus:40x40x20", "ellipsoid:40x30x20"] {
+        let g = hdma::shapes::parse_shape(shape).unwrap();
+        let finest = |k: usize| {
+            let opts = BuildOptions {
+                max_spheres: Some(k),
+                ..BuildOptions::default()
+            };
+            let tree = cpu_tree(&g, &opts).unwrap();
+            let l = tree.levels.last().unwrap();
+            assert!(l.spheres.len() <= k, "{shape} {k}");
+            l.extra_voxels
+        };
+        let eight = finest(8);
+        for k in 9..16 {
+            let e = finest(k);
+            assert!(
+                e <= eight,
+                "{shape}: {k} spheres hold {e} extra voxels, 8 hold {eight}"
+            );
+        }
+    }
+}

@@ -634,7 +634,7 @@ const TRIES: usize = 4;
 /// nothing). When the finest level asked for is such a level (a budget of at most 8 spheres,
 /// a small object), a finer level is cut for it and dropped, so that a budget of 8 gets the
 /// tree's own level of 8.
-const REGROUP: usize = 8;
+pub(super) const REGROUP: usize = 8;
 
 /// Splits the leaf sets `units` top down and records a level at every size of `targets`
 /// (ascending), with the moves out of the Lloyd minimum when `moves` (they are scored by the
