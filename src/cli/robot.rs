@@ -52,6 +52,8 @@ pub struct RobotArgs {
 
 /// Runs `hdma robot` on `backend`.
 pub fn run<B: Backend>(backend: &mut B, a: &RobotArgs, common: &Common) -> Result<i32> {
+    // The build options are refused before any link is read, as `build` and `batch` do.
+    a.tree.check()?;
     let packages = parse_packages(&a.package, true)?;
     let opts = hdma::robot::RobotOptions {
         resolution: a.resolution,

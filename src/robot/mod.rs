@@ -286,16 +286,45 @@ pub fn load_links(
 }
 
 /// The sphere budget of each link: `per_link`; or `total` shared in proportion to the links'
-/// volumes (object voxels × voxel size³), at least 1 each; or [`DEFAULT_SPHERES_PER_LINK`].
+/// volumes (object voxels × voxel size³), at least 1 each and at most `total` in all (the
+/// shares rounded down, then the spheres left over to the largest remainders; the links
+/// raised to 1 paid for by the largest shares); or [`DEFAULT_SPHERES_PER_LINK`]. With fewer
+/// spheres than links, 1 each (the caller refuses such a budget).
 pub fn budgets(volumes: &[f64], per_link: Option<usize>, total: Option<usize>) -> Vec<usize> {
     match (per_link, total) {
         (Some(k), _) => vec![k; volumes.len()],
         (None, Some(n)) => {
-            let sum: f64 = volumes.iter().sum();
-            volumes
-                .iter()
-                .map(|v| ((n as f64 * v / sum.max(f64::MIN_POSITIVE)).floor() as usize).max(1))
-                .collect()
+            let sum: f64 = volumes.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+            let share: Vec<f64> = volumes.iter().map(|v| n as f64 * v / sum).collect();
+            let mut b: Vec<usize> = share.iter().map(|s| (s.floor() as usize).max(1)).collect();
+            // Over the total (links raised to 1): the largest shares give one back, in turn.
+            while b.iter().sum::<usize>() > n {
+                let Some(i) = (0..b.len())
+                    .filter(|&i| b[i] > 1)
+                    .max_by_key(|&i| (b[i], usize::MAX - i))
+                else {
+                    break;
+                };
+                b[i] -= 1;
+            }
+            // Under it: the largest remainders get one more each, first index on ties.
+            let mut left = n.saturating_sub(b.iter().sum());
+            let mut order: Vec<usize> = (0..b.len()).collect();
+            order.sort_by(|&i, &j| {
+                (share[j] - b[j] as f64)
+                    .total_cmp(&(share[i] - b[i] as f64))
+                    .then(i.cmp(&j))
+            });
+            for i in order {
+                if left == 0 {
+                    break;
+                }
+                if share[i] > b[i] as f64 {
+                    b[i] += 1;
+                    left -= 1;
+                }
+            }
+            b
         }
         (None, None) => vec![DEFAULT_SPHERES_PER_LINK; volumes.len()],
     }
@@ -395,6 +424,15 @@ pub fn spherize_robot<B: Backend>(
         .iter()
         .map(|(v, _)| v.grid.count() as f64 * v.world.voxel_size.powi(3))
         .collect();
+    if let Some(total) = opts.spheres.filter(|&t| t < n) {
+        return Err(err(
+            urdf_path,
+            format!(
+                "--spheres {total}: fewer than the {n} links with collision geometry (each needs \
+                 at least one sphere); give at least {n}, or --spheres-per-link"
+            ),
+        ));
+    }
     let budget = budgets(&volumes, opts.spheres_per_link, opts.spheres);
     let mut trees = Vec::with_capacity(n);
     let mut reports = Vec::with_capacity(n);

@@ -141,7 +141,15 @@ pub(super) fn levels<B: Backend>(
                     lat - inobj
                 })
             };
-            if excess(&alt) <= excess(&snaps) {
+            let (ea, es) = (excess(&alt), excess(&snaps));
+            if ea <= es {
+                let pc = |e: u64| 100.0 * e as f64 / objects.len().max(1) as f64;
+                rep.note(format!(
+                    "level of {t} spheres left out: {:.3} % excess, no less than the {:.3} % of \
+                     the level of {p} of a tree built without it",
+                    pc(es),
+                    pc(ea)
+                ))?;
                 snaps = alt;
             }
         }

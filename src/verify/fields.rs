@@ -62,6 +62,13 @@ pub(super) fn field_problems(
         if level.spheres.is_empty() {
             p.push(format!("level {li}: no sphere"));
         }
+        // A budget's tree keeps every level within it (the leaves only when they fit).
+        if let Some(k) = tree.max_spheres.filter(|&k| level.spheres.len() > k) {
+            soft.push(format!(
+                "level {li}: {} spheres, over the file's max_spheres {k}",
+                level.spheres.len()
+            ));
+        }
         if level.spheres.len() as u64 > 2 * object + 64 {
             p.push(format!(
                 "level {li}: {} spheres, more than the {object} object voxels allow (2 × {object} + 64)",

@@ -118,9 +118,11 @@ pub fn parse_tree(path: &Path, bytes: &[u8]) -> Result<SphereTree> {
                     .all(|s| s.get("origin").is_some() && s.get("radius").is_some());
                 if flat && !a.is_empty() {
                     format!(
-                        "not a sphere-tree file: a flat export (one level, {} spheres, `--format \
-                         flat`); verify reads the tree JSON of `hdma build -o` (`--format json`)",
-                        a.len()
+                        "not a sphere-tree file: a flat export (one level, {} sphere{}, \
+                         `--format flat`); verify reads the tree JSON of `hdma build -o` \
+                         (`--format json`)",
+                        a.len(),
+                        if a.len() == 1 { "" } else { "s" }
                     )
                 } else {
                     "not a sphere-tree file: a JSON array, not an hdma sphere-tree object".into()
@@ -160,10 +162,12 @@ pub struct VerifyOptions {
 }
 
 /// Whether the finest level of `tree` stands for the exact leaves (G3 and the leaf fields are
-/// checked on it): without a budget always (at scale 1); with one (`--max-spheres`, which keeps
-/// the leaves when they fit), when every sphere of it is a lattice ball, its grid point its
-/// centre and r2 ≥ 1 (a budget's fitted spheres have r2 0, a paper tree's coarse spheres their
-/// own grid), so that such a file cannot skip the leaf checks by naming a budget.
+/// checked on it): without a budget always (at scale 1). With one (`--max-spheres`, which keeps
+/// the leaves when they fit): in a tight tree when any sphere of it has r2 ≥ 1 (a budget's
+/// fitted spheres all have r2 0, so one leaf-like sphere claims the level and every sphere of
+/// it is then checked as a leaf); in a paper tree when every sphere of it is a lattice ball,
+/// its grid point its centre and r2 ≥ 1 (a cut mixes leaves with coarse spheres on their own
+/// grid). So a file cannot skip the leaf checks by naming a budget or editing some leaves.
 pub fn finest_is_leaves(tree: &SphereTree) -> bool {
     let Some(l) = tree.levels.last() else {
         return false;
@@ -173,8 +177,12 @@ pub fn finest_is_leaves(tree: &SphereTree) -> bool {
             && s.grid.len() == s.center.len()
             && s.grid.iter().zip(&s.center).all(|(&g, &c)| g as f64 == c)
     };
-    l.scale == 1
-        && (tree.max_spheres.is_none() || (!l.spheres.is_empty() && l.spheres.iter().all(lattice)))
+    let claimed = if tree.algorithm == Algorithm::Tight {
+        l.spheres.iter().any(|s| s.r2 >= 1)
+    } else {
+        !l.spheres.is_empty() && l.spheres.iter().all(lattice)
+    };
+    l.scale == 1 && (tree.max_spheres.is_none() || claimed)
 }
 
 /// Checks `tree` against the input `grid`, strictly: each leaf's radius must be its `r2`'s.

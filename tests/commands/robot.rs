@@ -248,6 +248,40 @@ fn budgets_and_padding() {
         hdma::robot::budgets(&[1.0, 1000.0], None, Some(10)),
         vec![1, 9]
     );
+    // At most the total: links raised to 1 are paid for by the largest shares, and what the
+    // rounding down leaves goes to the largest remainders.
+    assert_eq!(
+        hdma::robot::budgets(&[100.0, 1.0, 1.0, 1.0], None, Some(4)),
+        vec![1, 1, 1, 1]
+    );
+    assert_eq!(
+        hdma::robot::budgets(&[1.0, 1.0, 1.0], None, Some(10)),
+        vec![4, 3, 3]
+    );
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    for _ in 0..500 {
+        let links = rng.gen_range(1..12);
+        let v: Vec<f64> = (0..links)
+            .map(|_| rng.gen_range(0.0..1.0f64).powi(4))
+            .collect();
+        let n = rng.gen_range(links..200);
+        let b = hdma::robot::budgets(&v, None, Some(n));
+        let total: usize = b.iter().sum();
+        assert!(b.iter().all(|&k| k >= 1) && total <= n, "{v:?} {n}: {b:?}");
+    }
+    // Fewer spheres than links: refused, naming the count; exactly one each: that many.
+    let few = dir.path().join("few");
+    let r = robot(&arm(), &few, &["--spheres", "3"]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success() && e.contains("fewer than the 4 links"),
+        "{e}"
+    );
+    let one = dir.path().join("one");
+    let r = robot(&arm(), &one, &["--spheres", "4"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let y = yaml_spheres(&std::fs::read_to_string(one.join("arm.curobo.yml")).unwrap());
+    assert_eq!(y.iter().map(|l| l.1.len()).sum::<usize>(), 4);
     // Padding adds to every radius, the link trees stay unpadded.
     let b = dir.path().join("b");
     let r = robot(

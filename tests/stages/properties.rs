@@ -749,6 +749,27 @@ fn leaves_kept_under_a_budget_are_checked_as_leaves() {
             !rep.ok(),
             "{algorithm:?}: a leaf's r2 tampered with passed: {rep:?}"
         );
+        // One leaf made to look fitted (r2 0) and grown: the others still claim the level.
+        if algorithm == Algorithm::Tight {
+            let mut bad = tree.clone();
+            let leaves = &mut bad.levels.last_mut().unwrap().spheres;
+            leaves[0].r2 = 0;
+            leaves[0].radius += 2.0;
+            let rep = verify(&bad, &g);
+            assert!(!rep.ok(), "a leaf turned fitted passed: {rep:?}");
+        }
+        // A budget the file's levels do not keep.
+        let mut over = tree.clone();
+        over.max_spheres = Some(5);
+        let rep = verify(&over, &g);
+        assert!(
+            !rep.ok()
+                && rep
+                    .problems
+                    .iter()
+                    .any(|p| p.contains("over the file's max_spheres")),
+            "{algorithm:?}: {rep:?}"
+        );
         // A budget below the leaf count: the finest level is a cut, not leaves.
         let opts = BuildOptions {
             algorithm,
