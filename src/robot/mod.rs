@@ -394,6 +394,17 @@ pub fn spherize_robot<B: Backend>(
         ));
     }
     let (urdf, meshes) = load_links(urdf_path, &opts.packages)?;
+    let n = meshes.len();
+    // Refused before any link is voxelized: the count of links is known once they are read.
+    if let Some(total) = opts.spheres.filter(|&t| t < n) {
+        return Err(err(
+            urdf_path,
+            format!(
+                "--spheres {total}: fewer than the {n} links with collision geometry (each needs \
+                 at least one sphere); give at least {n}, or --spheres-per-link"
+            ),
+        ));
+    }
     let vox = VoxelizeOptions {
         resolution: opts.resolution,
         voxel_size: opts.voxel_size,
@@ -419,20 +430,10 @@ pub fn spherize_robot<B: Backend>(
             grids.push((v, Some(s)));
         }
     }
-    let n = meshes.len();
     let volumes: Vec<f64> = grids
         .iter()
         .map(|(v, _)| v.grid.count() as f64 * v.world.voxel_size.powi(3))
         .collect();
-    if let Some(total) = opts.spheres.filter(|&t| t < n) {
-        return Err(err(
-            urdf_path,
-            format!(
-                "--spheres {total}: fewer than the {n} links with collision geometry (each needs \
-                 at least one sphere); give at least {n}, or --spheres-per-link"
-            ),
-        ));
-    }
     let budget = budgets(&volumes, opts.spheres_per_link, opts.spheres);
     let mut trees = Vec::with_capacity(n);
     let mut reports = Vec::with_capacity(n);
